@@ -1,0 +1,116 @@
+"""Gaussian, mean and principal curvatures of a surface and the paper's classification.
+
+Sign convention (DESIGN.md): the surface normal points up (+z for the graph surfaces of this
+project), so a bowl has H > 0, and a positive principal curvature is concave: the side a ball-end
+tool sits on. The concave radius ``1 / k1`` (``k1 > 0``) is the largest ball that does not gouge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .constants import KIND_CODES, TOL, Tolerances
+from .surface import BSplineSurface
+
+__all__ = ["Curvature", "curvature_from_derivatives", "surface_curvature", "classify", "planar_curvature"]
+
+
+@dataclass(frozen=True)
+class Curvature:
+    """Curvatures at n points (1/mm).
+
+    Attributes
+    ----------
+    K : (n,) float
+        Gaussian curvature, 1/mm².
+    H : (n,) float
+        Mean curvature, 1/mm (upward normal: H > 0 concave).
+    k1, k2 : (n,) float
+        Principal curvatures, ``k1 >= k2``, 1/mm.
+    """
+
+    K: np.ndarray
+    H: np.ndarray
+    k1: np.ndarray
+    k2: np.ndarray
+
+    @property
+    def concave_radius_mm(self) -> np.ndarray:
+        """``1 / k1`` where ``k1 > 0``, else ``inf``: the largest gouge-free ball radius, (n,) mm."""
+        with np.errstate(divide="ignore"):
+            return np.where(self.k1 > 0, 1.0 / np.where(self.k1 > 0, self.k1, 1.0), np.inf)
+
+    def take(self, idx) -> Curvature:
+        return Curvature(self.K[idx], self.H[idx], self.k1[idx], self.k2[idx])
+
+
+def curvature_from_derivatives(d: dict) -> Curvature:
+    """Curvatures from first and second partial derivatives.
+
+    Parameters
+    ----------
+    d : dict
+        ``Su, Sv, Suu, Suv, Svv`` as (..., 3) arrays.
+
+    Returns
+    -------
+    Curvature
+        Arrays flattened to (n,).
+    """
+    Su, Sv = d["Su"].reshape(-1, 3), d["Sv"].reshape(-1, 3)
+    Suu, Suv, Svv = d["Suu"].reshape(-1, 3), d["Suv"].reshape(-1, 3), d["Svv"].reshape(-1, 3)
+    n = np.cross(Su, Sv)
+    norm = np.linalg.norm(n, axis=1)
+    n = n / norm[:, None]
+    flip = n[:, 2] < 0  # upward normal
+    n[flip] *= -1
+    E = np.einsum("ij,ij->i", Su, Su)
+    F = np.einsum("ij,ij->i", Su, Sv)
+    G = np.einsum("ij,ij->i", Sv, Sv)
+    L = np.einsum("ij,ij->i", Suu, n)
+    M = np.einsum("ij,ij->i", Suv, n)
+    N = np.einsum("ij,ij->i", Svv, n)
+    det = E * G - F * F
+    K = (L * N - M * M) / det
+    H = (E * N + G * L - 2 * F * M) / (2 * det)
+    root = np.sqrt(np.maximum(H * H - K, 0.0))
+    return Curvature(K, H, H + root, H - root)
+
+
+def surface_curvature(surf: BSplineSurface, u: np.ndarray, v: np.ndarray) -> Curvature:
+    """Exact curvatures of the B-spline surface at parameter pairs ``(u, v)``, (n,) each."""
+    return curvature_from_derivatives(surf.derivatives(u, v, 2))
+
+
+def planar_curvature(extent_mm: float, tol: Tolerances = TOL) -> float:
+    """The curvature (1/mm) under which a point counts as planar, for a part of xy diagonal
+    ``extent_mm`` (see :class:`~freeseg_cad.constants.Tolerances`)."""
+    return 1.0 / (tol.planar_radius_factor * max(float(extent_mm), 1e-9))
+
+
+def classify(c: Curvature, *, planar_k: float, tol: Tolerances = TOL) -> np.ndarray:
+    """Kind code per point: 0 convex (incl. planar), 1 concave, 2 saddle (paper, section 4.2).
+
+    Parameters
+    ----------
+    c : Curvature
+    planar_k : float
+        Planar curvature, 1/mm (:func:`planar_curvature`).
+
+    Returns
+    -------
+    (n,) int8
+        K >= 0 and H < 0 convex; K >= 0 and H > 0 concave; K < 0 saddle; both principal
+        curvatures under ``planar_k``: planar, reported as convex. K counts as 0 where the smaller
+        principal curvature (in magnitude) is under ``umbilic_factor * planar_k``.
+    """
+    small = np.minimum(np.abs(c.k1), np.abs(c.k2))
+    big = np.maximum(np.abs(c.k1), np.abs(c.k2))
+    saddle = (c.k1 > 0) & (c.k2 < 0) & (small >= tol.umbilic_factor * planar_k)
+    concave = ~saddle & (c.H > 0)
+    planar = big < planar_k
+    kind = np.where(saddle, KIND_CODES["saddle"], np.where(concave, KIND_CODES["concave"], KIND_CODES["convex"]))
+    kind[planar] = KIND_CODES["convex"]
+    return kind.astype(np.int8)
