@@ -35,7 +35,7 @@ class Tolerances:
     """
 
     planar_radius_factor: float = 5.0
-    umbilic_factor: float = 1.0
+    umbilic_factor: float = 0.0
     edge_tol_mm: float = 1e-7
 
 

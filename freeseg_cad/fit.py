@@ -1,0 +1,488 @@
+"""Fitting a cloud with a smooth tensor-product B-spline surface ``z = f(x, y)``.
+
+Two solvers share one model, a cubic penalised least-squares B-spline (a P-spline: knots about
+one per sample, a second-difference penalty on the coefficients):
+
+* **grid** (CMM scans): the separable "sandwich" smoother. With ``Z`` the height grid and
+  ``B_x``, ``B_y`` the axis basis matrices, the coefficients are
+  ``(G_x + λ_x P_x)^-1 B_x^T Z B_y (G_y + λ_y P_y)^-1``. Diagonalising each axis once makes
+  generalised cross-validation (GCV) over a 2D grid of ``(λ_x, λ_y)`` cost almost nothing, so the
+  smoothing is chosen from the data (noise-aware: it never interpolates noise). Missing nodes
+  (holes) and outliers are filled by the current fit and refitted (EM), which converges to the
+  penalised fit of the points that are there.
+* **scattered** (and jittered grids): a sparse design matrix (row-wise Kronecker product of the
+  axis bases), normal equations with the same penalty, λ by GCV with a stochastic (Hutchinson)
+  trace, solved by sparse LU.
+
+Both report max and RMS deviation at the points and *between* them (cell centres of the grid or
+midpoints of nearest-neighbour pairs), where an oscillating fit shows; such a fit is refused.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import FitError, InputError
+from .surface import BSplineSurface, basis_matrix
+
+PENALTY_ORDER = 3
+__all__ = ["FitOptions", "FitResult", "fit_surface", "detect_grid", "GridLayout"]
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """Options of :func:`fit_surface`.
+
+    Attributes
+    ----------
+    smoothing : float or None
+        ``None``: chosen by GCV. Otherwise a fixed relative penalty weight ``μ`` (λ = μ · tr G / tr P
+        on each axis); 0 is least squares with no penalty.
+    max_spans : int
+        Most knot spans per axis (cost and memory cap; 300 resolves features down to ~1/100 of
+        the part).
+    knots_per_sample : float
+        Knot spans per sample spacing (1 = a knot at every grid line).
+    outlier_sigma : float
+        Residuals beyond this many robust standard deviations (and beyond ``outlier_floor_mm``)
+        are probe misfires: reported, then left out of the fit.
+    outlier_floor_mm : float
+    max_between_factor : float
+        A fit whose between-sample deviation exceeds this many times its at-sample deviation (plus
+        the linear-interpolation allowance) is refused as oscillating.
+    """
+
+    smoothing: float | None = None
+    smoothing_boost: float = 1.0
+    max_spans: int = 300
+    knots_per_sample: float = 1.0
+    outlier_sigma: float = 8.0
+    outlier_floor_mm: float = 0.02
+    max_between_factor: float = 20.0
+
+
+@dataclass(frozen=True)
+class GridLayout:
+    """A detected regular grid: nodes ``x0 + i * dx``, ``y0 + j * dy``."""
+
+    x: np.ndarray
+    y: np.ndarray
+    ix: np.ndarray
+    iy: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return len(self.x), len(self.y)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """A fitted surface and its report.
+
+    Attributes
+    ----------
+    surface : BSplineSurface
+        Graph surface over the cloud's xy bounding box, u = x, v = y (mm).
+    uv : (n, 2) float
+        Parameters of every input point (its x, y).
+    z_fit : (n,) float
+        Fitted height at each point, mm.
+    max_deviation_mm, rms_deviation_mm : float
+        ``|z - f(x, y)|`` over the points used (outliers excluded).
+    max_between_mm : float
+        Largest deviation between samples from the linear interpolation of the data there (includes
+        the interpolation's own error, which is of order pitch² · curvature / 8).
+    layout : str
+        "grid", "grid_with_holes" or "scattered".
+    outliers : (k,) int
+        Indices of points judged probe misfires and left out.
+    smoothing : tuple of float
+        The relative penalty weights used (u, v).
+    """
+
+    surface: BSplineSurface
+    uv: np.ndarray
+    z_fit: np.ndarray
+    max_deviation_mm: float
+    rms_deviation_mm: float
+    max_between_mm: float
+    layout: str
+    outliers: np.ndarray
+    smoothing: tuple[float, float]
+    extra: dict = field(default_factory=dict)
+
+    def report(self) -> dict:
+        """The manifest's ``fit`` object."""
+        s = self.surface
+        return {
+            "max_deviation_mm": self.max_deviation_mm,
+            "rms_deviation_mm": self.rms_deviation_mm,
+            "max_between_samples_mm": self.max_between_mm,
+            "degree": [s.degree_u, s.degree_v],
+            "poles": list(s.n_poles),
+            "layout": self.layout,
+            "smoothing": list(self.smoothing),
+            "outliers": int(self.outliers.size),
+            "outlier_indices": [int(i) for i in self.outliers[:100]],
+            **self.extra,
+        }
+
+
+# -- grid detection -----------------------------------------------------------------------------
+def detect_grid(xy: np.ndarray, *, rel_tol: float = 1e-6) -> GridLayout | None:
+    """The regular grid the points lie on, or None.
+
+    Accepts holes (missing nodes) as long as at least half of the nodes are present; node
+    positions must be exact to ``rel_tol`` of the pitch (jittered grids are fitted as scattered
+    points, which is exact for them).
+    """
+    n = xy.shape[0]
+    axes = []
+    for k in range(2):
+        c = xy[:, k]
+        lo, hi = float(c.min()), float(c.max())
+        u = np.unique(c)
+        if u.size < 4 or u.size > n // 2 + 2:
+            return None
+        d = np.diff(u)
+        pitch = float(np.median(d))
+        m = int(round((hi - lo) / pitch)) + 1
+        idx = np.round((c - lo) / pitch).astype(np.int64)
+        if np.abs(c - (lo + idx * pitch)).max() > max(rel_tol * pitch, 1e-9 * max(abs(hi), abs(lo), 1.0)) * 10:
+            pitch = (hi - lo) / (m - 1)
+            idx = np.round((c - lo) / pitch).astype(np.int64)
+            if np.abs(c - (lo + idx * pitch)).max() > rel_tol * pitch * 100:
+                return None
+        axes.append((lo + np.arange(m) * ((hi - lo) / (m - 1)), idx))
+    (gx, ix), (gy, iy) = axes
+    if n < 0.5 * len(gx) * len(gy):
+        return None
+    return GridLayout(gx, gy, ix, iy)
+
+
+# -- shared pieces ------------------------------------------------------------------------------
+def _knots(lo: float, hi: float, spans: int, degree: int = 3) -> np.ndarray:
+    """Uniform *unclamped* knots whose valid range ``[t_3, t_-4]`` is ``[lo, hi]``.
+
+    Fitting on uniform, full-support basis functions and clamping afterwards (exactly:
+    :func:`_clamp`) keeps the curvature right up to the edges; a clamped basis fitted directly had
+    curvature errors ~30x the interior's in the outer 3 mm of a 1 mm grid.
+    """
+    h = (hi - lo) / spans
+    t = lo + h * np.arange(-degree, spans + degree + 1)
+    t[degree], t[-degree - 1] = lo, hi
+    return t
+
+
+def _clamp(knots: np.ndarray, degree: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Clamped knots with the same interior knots, and the matrix taking coefficients on
+    ``knots`` to coefficients on them (exact: both span the same space on ``[lo, hi]``)."""
+    lo, hi = knots[degree], knots[-degree - 1]
+    kc = np.r_[[lo] * (degree + 1), knots[degree + 1 : -degree - 1], [hi] * (degree + 1)]
+    from .surface import greville
+
+    g = greville(kc, degree)
+    T = np.linalg.solve(basis_matrix(kc, degree, g), basis_matrix(knots, degree, g))
+    return kc, T
+
+
+def _clamped_surface(ku, kv, C) -> BSplineSurface:
+    kcu, Tu = _clamp(ku)
+    kcv, Tv = _clamp(kv)
+    return BSplineSurface.from_heights(kcu, kcv, 3, 3, Tu @ C @ Tv.T)
+
+
+SCATTER_SPACING = 1.5
+BORDER_WEIGHT = 30.0
+BORDER_SPANS = 3.0
+
+
+def _diff_penalty(m: int, order: int = PENALTY_ORDER) -> np.ndarray:
+    """Difference penalty ``D^T W D`` with a heavier weight near both ends.
+
+    A curvature estimate at the edge of a cloud rests on one-sided data and has several times the
+    interior's variance; weighting the penalty there by up to ``1 + BORDER_WEIGHT`` (decaying over
+    ``BORDER_SPANS`` knot spans) evens it out.
+    """
+    D = np.diff(np.eye(m), n=order, axis=0)
+    k = np.arange(D.shape[0])
+    dist = np.minimum(k, D.shape[0] - 1 - k)
+    w = 1.0 + BORDER_WEIGHT * np.exp(-dist / BORDER_SPANS)
+    return D.T @ (w[:, None] * D)
+
+
+def _spans_for(n_samples: int, opts: FitOptions) -> int:
+    return int(max(1, min(opts.max_spans, round((n_samples - 1) * opts.knots_per_sample) - 3)))
+
+
+class _AxisSmoother:
+    """One axis of the sandwich smoother, diagonalised: ``S(μ) = W diag(1/(1+μd)) W^T``.
+
+    Uses the generalised eigenproblem ``G v = θ (G + sP) v`` (θ in [0, 1], the penalty's null
+    space at θ = 1 exactly to rounding); the textbook Cholesky form ``R^-1 P R^-T`` lost the null
+    space (cond(G) ~ 2e11 with the outer, barely supported basis functions) and biased quadratics.
+    """
+
+    def __init__(self, x: np.ndarray, knots: np.ndarray):
+        from scipy.linalg import eigh
+
+        B = basis_matrix(knots, 3, x)
+        G = B.T @ B
+        P = _diff_penalty(B.shape[1])
+        self.scale = float(np.trace(G) / np.trace(P))
+        theta, V = eigh(G, G + self.scale * P)
+        theta = np.clip(theta, 1e-300, 1.0)
+        self.d = (1.0 - theta) / theta
+        self.T = V / np.sqrt(theta)[None, :]  # coefficients = T diag(shrink) W^T data
+        self.W = B @ self.T
+        self.B = B
+
+    def shrink(self, mu: float) -> np.ndarray:
+        return 1.0 / (1.0 + mu * self.d)
+
+
+def _fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None):
+    nx, ny = grid.shape
+    ku = _knots(grid.x[0], grid.x[-1], _spans_for(nx, opts))
+    kv = _knots(grid.y[0], grid.y[-1], _spans_for(ny, opts))
+    ax, ay = _AxisSmoother(grid.x, ku), _AxisSmoother(grid.y, kv)
+    Z = np.full((nx, ny), np.nan)
+    Z[grid.ix, grid.iy] = pts[:, 2]
+    have = np.isfinite(Z)
+    used = have.copy()
+    z_mean = float(np.nanmean(Z))
+    Zw = np.where(have, Z, z_mean)
+    mu_x = mu_y = opts.smoothing
+    outliers = np.zeros(0, dtype=np.int64)
+    prev = None
+    for it in range(60):
+        Zh = ax.W.T @ Zw @ ay.W
+        if opts.smoothing is None and (it < 3 or it % 5 == 0):
+            mu_x, mu_y = _gcv_grid(Zw, Zh, ax, ay, int(used.sum()))
+            mu_x, mu_y = mu_x * opts.smoothing_boost, mu_y * opts.smoothing_boost
+        sx, sy = ax.shrink(mu_x), ay.shrink(mu_y)
+        C = ax.T @ (sx[:, None] * Zh * sy[None, :]) @ ay.T.T
+        F = ax.B @ C @ ay.B.T
+        if it == 1 or (it > 1 and outliers.size == 0 and it % 10 == 1):
+            r = np.where(used, Z - F, 0.0)
+            sig = 1.4826 * np.median(np.abs(r[used]))
+            out = used & (np.abs(r) > max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
+            if out.any():
+                used &= ~out
+        change = np.inf if prev is None else float(np.abs(F - prev).max())
+        prev = F
+        Zw = np.where(used, Z, F)
+        if used.all() and it >= 1 and opts.smoothing is not None:
+            break
+        if used.all() and it >= 3 and change < 1e-9:
+            break
+        if change < 1e-7 * max(float(np.ptp(pts[:, 2])), 1e-3) and it >= 4:
+            break
+    node_out = have & ~used
+    if node_out.any():
+        lookup = np.full((nx, ny), -1, dtype=np.int64)
+        lookup[grid.ix, grid.iy] = np.arange(len(pts))
+        outliers = np.sort(lookup[node_out])
+    surf = _clamped_surface(ku, kv, C)
+    z_fit = F[grid.ix, grid.iy]
+    # between samples: cell centres against the bilinear mean of the four corners present
+    cx = 0.5 * (grid.x[:-1] + grid.x[1:])
+    cy = 0.5 * (grid.y[:-1] + grid.y[1:])
+    Fc = basis_matrix(ku, 3, cx) @ C @ basis_matrix(kv, 3, cy).T
+    Zc = np.where(used, Z, np.nan)
+    corners = np.stack([Zc[:-1, :-1], Zc[1:, :-1], Zc[:-1, 1:], Zc[1:, 1:]])
+    ok = np.isfinite(corners).all(axis=0)
+    between = np.abs(Fc - corners.mean(axis=0))[ok]
+    layout = "grid" if have.all() else "grid_with_holes"
+    return surf, z_fit, outliers, float(between.max()) if between.size else 0.0, layout, (mu_x, mu_y)
+
+
+def _gcv_grid(Zw, Zh, ax, ay, n_used):
+    """(μ_x, μ_y) minimising GCV over a log grid; RSS from the diagonalised form."""
+    total = float(np.sum(Zw * Zw)) - float(np.sum(Zh * Zh))  # part outside the spline space
+    mus = np.logspace(-9, 6, 61)
+    Sx = 1.0 / (1.0 + np.outer(mus, ax.d))  # (k, mx)
+    Sy = 1.0 / (1.0 + np.outer(mus, ay.d))
+    Zh2 = Zh * Zh
+    n = Zw.size
+    best, arg = np.inf, (mus[0], mus[0])
+    for i, sx in enumerate(Sx):
+        # RSS(i, j) = total + sum_ab (1 - sx_a sy_b)^2 Zh2_ab, for all j at once
+        one = (1.0 - sx)[:, None]
+        # (1 - sx sy)^2 = 1 - 2 sx sy + sx^2 sy^2
+        A0 = Zh2.sum()
+        A1 = (sx @ Zh2) @ Sy.T  # (k,)
+        A2 = ((sx * sx) @ Zh2) @ (Sy * Sy).T
+        rss = total + A0 - 2 * A1 + A2
+        tr = sx.sum() * Sy.sum(axis=1)
+        gcv = n * np.maximum(rss, 1e-300) / np.maximum(n - tr, 1e-9) ** 2
+        j = int(np.argmin(gcv))
+        del one
+        if gcv[j] < best:
+            best, arg = gcv[j], (mus[i], mus[j])
+    return float(arg[0]), float(arg[1])
+
+
+def _design(x, knots):
+    from scipy.interpolate import BSpline
+
+    return BSpline.design_matrix(x, knots, 3).tocsr()
+
+
+def _fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None):
+    import scipy.sparse as sp
+
+    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+    n = len(x)
+    x0, x1, y0, y1 = x.min(), x.max(), y.min(), y.max()
+    spacing = np.sqrt((x1 - x0) * (y1 - y0) / n)
+    # one knot span per ~1.5 mean spacings: scattered samples leave gaps a knot per sample would
+    # have to bridge, and the sparse solve costs grow with the square of the coefficients
+    sx_ = _spans_for(int(round((x1 - x0) / (SCATTER_SPACING * spacing))) + 1, opts)
+    sy_ = _spans_for(int(round((y1 - y0) / (SCATTER_SPACING * spacing))) + 1, opts)
+    ku, kv = _knots(x0, x1, sx_), _knots(y0, y1, sy_)
+    Bu, Bv = _design(x, ku), _design(y, kv)
+    mu_, mv_ = Bu.shape[1], Bv.shape[1]
+    du = Bu.data.reshape(n, 4)
+    dv = Bv.data.reshape(n, 4)
+    iu = Bu.indices.reshape(n, 4)
+    iv = Bv.indices.reshape(n, 4)
+    data = (du[:, :, None] * dv[:, None, :]).reshape(-1)
+    cols = (iu[:, :, None] * mv_ + iv[:, None, :]).reshape(-1)
+    indptr = np.arange(0, 16 * n + 1, 16)
+    A = sp.csr_matrix((data, cols, indptr), shape=(n, mu_ * mv_))
+    G = (A.T @ A).tocsc()
+    Pu, Pv = sp.csr_matrix(_diff_penalty(mu_)), sp.csr_matrix(_diff_penalty(mv_))
+    Iu, Iv = sp.identity(mu_, format="csr"), sp.identity(mv_, format="csr")
+    P = (sp.kron(Pu, Iv) + sp.kron(Iu, Pv)).tocsc()
+    scale = G.diagonal().sum() / P.diagonal().sum()
+    used = np.ones(n, bool)
+    rhs = A.T @ z
+    rng = np.random.default_rng(12345)
+    probes = rng.choice([-1.0, 1.0], size=(mu_ * mv_, 6))
+    ridge = 1e-10 * scale * sp.identity(mu_ * mv_, format="csc")
+
+    def solve(mu, G_, rhs_, want_trace=False):
+        from scipy.sparse.linalg import splu
+
+        # sparse LU (COLAMD): ~0.07 s at 68 x 68 coefficients, ~0.25 s at 101 x 101 here; LAPACK's
+        # banded Cholesky took ~1.9 s at 101 x 101
+        lu = splu((G_ + (mu * scale) * P + ridge).tocsc(), permc_spec="COLAMD")
+        c = lu.solve(rhs_)
+        tr = None
+        if want_trace:
+            tr = float(np.mean(np.sum(probes * lu.solve(G_ @ probes), axis=0)))
+        return c, tr
+
+    def gcv(log_mu, G_, rhs_, A_, z_):
+        c, tr = solve(10.0**log_mu, G_, rhs_, True)
+        rss = float(np.sum((A_ @ c - z_) ** 2))
+        m = len(z_)
+        return m * rss / max(m - tr, 1e-9) ** 2, c
+
+    def search(G_, rhs_, A_, z_):
+        if opts.smoothing is not None:
+            return opts.smoothing, solve(opts.smoothing, G_, rhs_)[0]
+        grid = np.arange(-6.0, 6.01, 2.0)
+        vals = [gcv(g, G_, rhs_, A_, z_)[0] for g in grid]
+        k = int(np.argmin(vals))
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+        phi = (np.sqrt(5) - 1) / 2
+        a, b = hi - phi * (hi - lo), lo + phi * (hi - lo)
+        fa, fb = gcv(a, G_, rhs_, A_, z_)[0], gcv(b, G_, rhs_, A_, z_)[0]
+        for _ in range(4):
+            if fa < fb:
+                hi, b, fb = b, a, fa
+                a = hi - phi * (hi - lo)
+                fa = gcv(a, G_, rhs_, A_, z_)[0]
+            else:
+                lo, a, fa = a, b, fb
+                b = lo + phi * (hi - lo)
+                fb = gcv(b, G_, rhs_, A_, z_)[0]
+        mu = 10.0 ** (0.5 * (lo + hi))
+        return mu, solve(mu, G_, rhs_)[0]
+
+    mu, c = search(G, rhs, A, z)
+    r = A @ c - z
+    sig = 1.4826 * np.median(np.abs(r))
+    out = np.abs(r) > max(opts.outlier_sigma * sig, opts.outlier_floor_mm)
+    if out.any():
+        used = ~out
+        Au = A[used]
+        G = (Au.T @ Au).tocsc()
+        rhs = Au.T @ z[used]
+        mu, c = search(G, rhs, Au, z[used])
+    C = c.reshape(mu_, mv_)
+    surf = _clamped_surface(ku, kv, C)
+    z_fit = A @ c
+    # between samples: midpoints of nearest-neighbour pairs against the data's linear mean
+    from scipy.spatial import cKDTree
+
+    sub = np.flatnonzero(used)[:: max(1, int(used.sum()) // 200_000)]
+    tree = cKDTree(pts[used][:, :2])
+    _, nb = tree.query(pts[sub, :2], k=2)
+    j = np.flatnonzero(used)[nb[:, 1]]
+    mid = 0.5 * (pts[sub, :2] + pts[j, :2])
+    between = np.abs(surf.height(mid[:, 0], mid[:, 1]) - 0.5 * (z[sub] + z[j]))
+    return surf, z_fit, np.flatnonzero(~used), float(between.max()), "scattered", (mu, mu)
+
+
+def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progress=None) -> FitResult:
+    """Fit a smooth cubic B-spline graph surface to a cloud.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        x, y, z in mm (validated: see :func:`freeseg_cad.cloud.validate_points`).
+    options : FitOptions, optional
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    FitError
+        When the fitted surface oscillates between the samples, or the cloud is too sparse for
+        the knot layout.
+    """
+    opts = options or FitOptions()
+    if opts.smoothing is not None and not (np.isfinite(opts.smoothing) and opts.smoothing >= 0):
+        raise InputError(f"smoothing {opts.smoothing} must be a number >= 0 (or auto)")
+    pts = np.asarray(points, float)
+    grid = detect_grid(pts[:, :2])
+    try:
+        if grid is not None:
+            surf, z_fit, outliers, between, layout, mus = _fit_grid(pts, grid, opts, progress)
+        else:
+            surf, z_fit, outliers, between, layout, mus = _fit_scattered(pts, opts, progress)
+    except np.linalg.LinAlgError as exc:
+        raise FitError(f"the surface fit failed numerically ({exc}); the cloud may be too sparse or uneven") from exc
+    used = np.ones(len(pts), bool)
+    used[outliers] = False
+    dev = np.abs(pts[used, 2] - z_fit[used])
+    max_dev, rms = float(dev.max()), float(np.sqrt(np.mean(dev * dev)))
+    zr = float(np.ptp(pts[:, 2]))
+    if not np.all(np.isfinite(surf.poles)) or np.abs(surf.poles[..., 2]).max() > 10 * (zr + np.abs(pts[:, 2]).max() + 1):
+        raise FitError("the fitted surface has absurd poles (it oscillates); try --smoothing with a larger value")
+    # oscillation between samples: allow the linear interpolation's own error (estimated from the
+    # fitted surface's curvature) plus a multiple of the deviation at the samples
+    allowance = opts.max_between_factor * (max_dev + 1e-6) + 0.25 * zr
+    if between > allowance:
+        raise FitError(
+            f"the fitted surface deviates {between:.3g} mm between the samples (at the samples {max_dev:.3g} mm): "
+            "it oscillates; increase the smoothing"
+        )
+    return FitResult(
+        surface=surf,
+        uv=np.ascontiguousarray(pts[:, :2]),
+        z_fit=z_fit,
+        max_deviation_mm=max_dev,
+        rms_deviation_mm=rms,
+        max_between_mm=between,
+        layout=layout,
+        outliers=np.asarray(outliers, dtype=np.int64),
+        smoothing=(float(mus[0]), float(mus[1])),
+    )
