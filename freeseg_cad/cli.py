@@ -1,0 +1,222 @@
+"""The ``freeseg`` command line (DESIGN.md).
+
+Exit codes: 0 done; 2 bad input or usage (one line on stderr beginning ``freeseg: error:``);
+1 an internal failure (a message; the traceback only with ``--verbose``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2 (argparse would print the usage first)
+        sys.stderr.write(f"freeseg: error: {message} (see freeseg {self.prog.split()[-1]} --help)\n")
+        raise SystemExit(2)
+
+
+def _positive(name):
+    def conv(s):
+        try:
+            v = float(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} {s!r} is not a number") from None
+        if not (v == v and v > 0 and v != float("inf")):
+            raise argparse.ArgumentTypeError(f"{name} {s!r} must be a positive number")
+        return v
+
+    return conv
+
+
+def _nonneg(name):
+    def conv(s):
+        try:
+            v = float(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} {s!r} is not a number") from None
+        if not (v == v and v >= 0 and v != float("inf")):
+            raise argparse.ArgumentTypeError(f"{name} {s!r} must be a number >= 0")
+        return v
+
+    return conv
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="freeseg", description="Segment a measured free-form surface into machining regions.")
+    p.add_argument("--version", action="version", version="freeseg_cad " + _version())
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+    sub.required = True
+
+    w = sub.add_parser("workpiece", help="write a parametric test surface as a CMM-style cloud")
+    w.add_argument("name", help="peaks, saddle, bumps or paper")
+    w.add_argument("-o", "--output", required=True, metavar="CLOUD.txt", help="cloud file to write (x y z text)")
+    w.add_argument("--size-mm", type=_positive("--size-mm"), default=100.0, help="edge length (default 100)")
+    w.add_argument("--pitch-mm", type=_positive("--pitch-mm"), default=None, help="grid pitch (default 1 mm)")
+    w.add_argument("--noise-mm", type=_nonneg("--noise-mm"), default=0.0035, help="z noise sigma (default 0.0035)")
+    w.add_argument("--seed", type=int, default=0)
+    w.add_argument("--scattered", action="store_true", help="random (x, y) instead of a grid")
+    w.add_argument("--step", metavar="SOLID.step", help="also write the solid workpiece (block, free-form top)")
+    w.add_argument("--truth", metavar="TRUTH.npz", help="also write exact x, y, K, H, k1, k2, cls per point")
+    w.add_argument("--verbose", action="store_true")
+
+    s = sub.add_parser("segment", help="segment a cloud into machining regions and write OUTDIR")
+    s.add_argument("cloud", help="x y z text (.txt/.xyz/.csv), .ply or .npy")
+    s.add_argument("-o", "--output", required=True, metavar="OUTDIR")
+    s.add_argument("--clusters", default="auto", help="fuzzy c-means clusters per kind: auto or N")
+    s.add_argument("--boundary", choices=("refined", "paper"), default="refined",
+                   help="refined (default): Voronoi regions that follow the kind boundaries; paper: plain Voronoi")
+    s.add_argument("--scallop-mm", type=_positive("--scallop-mm"), default=0.05)
+    s.add_argument("--tools", metavar="TOOLS.toml", default=None, help="tool library (or preset: default, paper)")
+    s.add_argument("--machine", metavar="MACHINE.toml", default=None, help="machine profile (or preset)")
+    s.add_argument("--no-toolpaths", action="store_true", help="skip tool paths and the comparison")
+    s.add_argument("--solid", action="store_true", help="put the workpiece block into assembly.step")
+    s.add_argument("--smoothing", type=_nonneg("--smoothing"), default=None,
+                   help="fixed relative smoothing of the fit (default: chosen by GCV)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--force", action="store_true", help="replace a non-empty OUTDIR (after success)")
+    s.add_argument("--no-report", action="store_true", help="skip report.html and plots/")
+    s.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    s.add_argument("--verbose", action="store_true", help="tracebacks of internal failures")
+
+    r = sub.add_parser("report", help="rebuild report.html and plots/ of an OUTDIR")
+    r.add_argument("outdir")
+    r.add_argument("--verbose", action="store_true")
+    return p
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _cmd_workpiece(a) -> int:
+    import numpy as np
+
+    from .errors import InputError
+    from .workpieces import sample_points, workpiece
+
+    wp = workpiece(a.name, a.size_mm)
+    pts = sample_points(wp, pitch_mm=a.pitch_mm, noise_mm=a.noise_mm, seed=a.seed, scattered=a.scattered)
+    out = Path(a.output)
+    if out.is_dir():
+        raise InputError(f"{out}: is a folder; give a file name for the cloud")
+    header = (f"# freeseg workpiece {a.name}: size {a.size_mm:g} mm, pitch {a.pitch_mm or min(1.0, a.size_mm / 100):g} mm, "
+              f"noise {a.noise_mm:g} mm, seed {a.seed}{', scattered' if a.scattered else ''}\n")
+    _write_cloud(out, pts, header)
+    if a.truth:
+        c = wp.curvature(pts[:, 0], pts[:, 1])
+        cls = np.where(c.K < 0, 2, np.where(c.H > 0, 1, 0))
+        tmp = Path(a.truth).with_name(Path(a.truth).name + ".tmp.npz")
+        np.savez(tmp, x=pts[:, 0], y=pts[:, 1], K=c.K, H=c.H, k1=c.k1, k2=c.k2, cls=cls)
+        os.replace(tmp, a.truth)
+    if a.step:
+        _write_workpiece_step(wp, a.pitch_mm, Path(a.step))
+    print(f"freeseg: wrote {len(pts)} points to {out}" + (f" and the solid to {a.step}" if a.step else ""),
+          file=sys.stderr)
+    return 0
+
+
+def _write_cloud(path: Path, pts, header: str) -> None:
+    """x y z text, atomically (pyarrow's CSV writer: ~1 s for 1e6 rows)."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(header.encode())
+            t = pa.table({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]})
+            f.write(b"x y z\n")
+            pacsv.write_csv(t, f, pacsv.WriteOptions(delimiter=" ", quoting_style="none", include_header=False))
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _write_workpiece_step(wp, pitch_mm, path: Path) -> None:
+    """The solid workpiece: a block whose top is the noise-free surface (fitted at the pitch)."""
+    from .fit import FitOptions, fit_surface
+    from .occ.solid import block_solid
+    from .occ.surface import to_face
+    from .workpieces import sample_points
+
+    exact = sample_points(wp, pitch_mm=pitch_mm, noise_mm=0.0)
+    fit = fit_surface(exact, FitOptions(smoothing=1e-6))
+    solid = block_solid(fit.surface, [to_face(fit.surface)])
+    tmp = path.with_name(f".{path.name}.tmp.step")
+    try:
+        solid.exportStep(str(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _cmd_segment(a) -> int:
+    from .export import check_outdir_target
+    from .pipeline import segment
+    from .progress import Progress
+
+    check_outdir_target(a.output, force=a.force)  # fail before the work, not after it
+    prog = Progress(total=9, enabled=not a.quiet)
+    try:
+        res = segment(a.cloud, clusters=a.clusters, boundary=a.boundary, scallop_mm=a.scallop_mm,
+                      tools=a.tools, machine=a.machine, toolpaths=not a.no_toolpaths,
+                      smoothing=a.smoothing, seed=a.seed, progress=prog)
+        res.export(a.output, force=a.force, solid=a.solid, report=not a.no_report, progress=prog)
+    finally:
+        prog.close()
+    if not a.quiet:
+        c = res.cam.comparison if res.cam is not None else None
+        msg = f"freeseg: {len(res.regions)} regions written to {a.output}"
+        if c:
+            msg += f"; segmented finishing {c['time_reduction']:.1%} faster than whole-surface"
+        print(msg, file=sys.stderr)
+    return 0
+
+
+def _cmd_report(a) -> int:
+    from .report import rebuild_report
+
+    rebuild_report(Path(a.outdir))
+    print(f"freeseg: rebuilt {Path(a.outdir) / 'report.html'}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``freeseg`` console script."""
+    from .errors import FreesegError
+
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    verbose = getattr(a, "verbose", False)
+    try:
+        fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report}[a.command]
+        return fn(a)
+    except FreesegError as exc:
+        msg = str(exc).replace("\n", " ")
+        sys.stderr.write(f"freeseg: error: {msg}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("freeseg: interrupted; nothing was written\n")
+        return 130
+    except BrokenPipeError:
+        return 1
+    except Exception as exc:  # an internal failure: say so, trace only on request
+        if verbose:
+            import traceback
+
+            traceback.print_exc()
+        sys.stderr.write(f"freeseg: internal error: {type(exc).__name__}: {exc} (rerun with --verbose for details)\n")
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

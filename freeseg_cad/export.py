@@ -1,0 +1,299 @@
+"""Writing OUTDIR (DESIGN.md): manifest, per-point table, region STEP files, assembly, setup sheet.
+
+Atomic: everything is built in a temporary folder beside OUTDIR and moved into place only when
+complete. An existing non-empty OUTDIR is refused unless ``force``, and then replaced only after
+the new output is complete; on any failure or interruption nothing is left behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from .constants import KINDS
+from .errors import ExportError
+
+__all__ = ["write_outdir", "check_outdir_target", "atomic_outdir", "manifest_dict", "write_points_csv"]
+
+SETUP_COLUMNS = (
+    "region", "kind", "area_mm2", "points", "purity", "min_radius_of_curvature_mm", "tool_id", "tool_type",
+    "tool_diameter_mm", "flutes", "spindle_rpm", "feed_mm_min", "stepover_mm", "scallop_height_mm",
+    "depth_of_cut_mm", "raster_angle_deg", "path_length_mm", "time_min", "step_file", "gcode_file",
+)
+
+
+def check_outdir_target(outdir: str | Path, *, force: bool = False) -> Path:
+    """Refuse an OUTDIR we may not write (exit code 2 in the CLI). Checked before the work starts."""
+    out = Path(outdir)
+    if out.exists() and not out.is_dir():
+        raise ExportError(f"{out}: exists and is not a folder; give a folder for the output")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise ExportError(f"{out}: is not empty; choose an empty or new folder, or pass --force to replace it")
+    parent = out.resolve().parent
+    if not parent.exists():
+        raise ExportError(f"{out}: its parent folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ExportError(f"{out}: cannot write in {parent} (permission denied); choose another folder")
+    return out
+
+
+@contextmanager
+def _terminate_as_interrupt():
+    """Turn SIGTERM into KeyboardInterrupt while a temporary output exists, so cleanup runs."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+@contextmanager
+def atomic_outdir(outdir: str | Path, *, force: bool = False):
+    """Yield a temporary folder; on success move it to ``outdir``; on any failure remove it."""
+    out = check_outdir_target(outdir, force=force)
+    parent = out.resolve().parent
+    with _terminate_as_interrupt():
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-tmp-", dir=parent))
+        try:
+            yield tmp
+            check_outdir_target(out, force=force)
+            old = None
+            if out.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-old-", dir=parent))
+                os.rename(out, old / "prev")
+            try:
+                os.rename(tmp, out)
+            except OSError:
+                if old is not None:
+                    os.rename(old / "prev", out)
+                raise
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+
+def write_points_csv(path: Path, res) -> None:
+    """points.csv: one row per input point, in input order (pyarrow's writer: ~1 s for 1e6 rows)."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    p = res.cloud.points
+    c = res.curvature
+    seg = res.segmentation
+    kind = np.asarray(KINDS, dtype=object)[res.kinds]
+    if seg is not None:
+        ids = np.asarray([r.id for r in seg.regions], dtype=object)
+        region = ids[np.asarray(seg.point_region)]
+    else:
+        region = np.full(len(p), "", dtype=object)
+    table = pa.table({
+        "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
+        "u": res.fit.uv[:, 0], "v": res.fit.uv[:, 1],
+        "K": c.K, "H": c.H,
+        "kind": pa.array(kind, pa.string()),
+        "region": pa.array(region, pa.string()),
+        "k1": c.k1, "k2": c.k2,
+        "z_fit": res.fit.z_fit,
+    })
+    pacsv.write_csv(table, str(path), pacsv.WriteOptions(quoting_style="none"))
+
+
+def _num(x):
+    if x is None:
+        return None
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def manifest_dict(res, *, step_paths: dict | None = None) -> dict:
+    """The manifest (DESIGN.md keys, and more)."""
+    s = res.surface
+    u0, u1, v0, v1 = s.domain
+    seg = res.segmentation
+    plan = res.cam
+    regions = []
+    if seg is not None:
+        for i, r in enumerate(seg.regions):
+            entry = {
+                "id": r.id,
+                "kind": r.kind,
+                "step": f"regions/{r.id}.step",
+                "area_mm2": float(r.area_mm2),
+                "points": int(r.points),
+                "purity": float(r.purity),
+                "min_radius_of_curvature_mm": _num(r.min_radius_of_curvature_mm),
+                "centroid_uv": [float(a) for a in r.centroid_uv],
+            }
+            if plan is not None:
+                entry["cam"] = dict(plan.regions[i].cam)
+                tp = plan.regions[i].toolpath
+                entry["toolpath"] = None if tp is None else dict(tp)
+                if tp is not None:
+                    entry["gcode"] = f"toolpaths/{r.id}.nc"
+            regions.append(entry)
+    fit = res.fit.report()
+    return {
+        "format": "freeseg-manifest",
+        "version": 1,
+        "generator": "freeseg_cad " + _version(),
+        "units": {"length": "mm", "time": "s (toolpath, comparison), min (setup sheet)", "speed": "rpm",
+                  "feed": "mm/min", "curvature": "1/mm"},
+        "input": {"path": res.cloud.path, "points": res.cloud.n, "sha256": res.cloud.sha256},
+        "fit": fit,
+        "domain_uv": [u0, u1, v0, v1],
+        "surface_area_mm2": float(seg.parent_area_mm2) if seg is not None else _surface_area(res),
+        "classification": {
+            "planar_curvature_per_mm": res.planar_k,
+            "rule": "upward normal; K>=0,H<0 convex; K>=0,H>0 concave; K<0 saddle; |k1|,|k2| < planar: planar (convex)",
+            "fractions": {k: float(np.mean(res.kinds == i)) for i, k in enumerate(KINDS)},
+        },
+        "segmentation": None if seg is None else {
+            "boundary": seg.boundary_mode,
+            "sites": int(len(seg.sites_uv)),
+            "clusters": _jsonable(getattr(seg, "cluster_report", None)),
+        },
+        "regions": regions,
+        "comparison": None if plan is None or plan.comparison is None else dict(plan.comparison),
+        "options": _jsonable(res.options),
+        "timings_s": {k: round(float(v), 4) for k, v in res.timings_s.items()},
+    }
+
+
+def _surface_area(res) -> float:
+    from .occ.surface import face_area, to_face
+
+    return face_area(to_face(res.surface))
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (bool, int, str)) or x is None:
+        return x
+    return str(x)
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _setup_rows(manifest: dict) -> list[dict]:
+    rows = []
+    for r in manifest["regions"]:
+        cam = r.get("cam") or {}
+        tp = r.get("toolpath") or {}
+        row = {
+            "region": r["id"], "kind": r["kind"], "area_mm2": round(r["area_mm2"], 3), "points": r["points"],
+            "purity": round(r["purity"], 4),
+            "min_radius_of_curvature_mm": "" if r["min_radius_of_curvature_mm"] is None
+            else round(r["min_radius_of_curvature_mm"], 4),
+            "path_length_mm": round(tp["length_mm"], 1) if tp else "",
+            "time_min": round(tp["time_s"] / 60.0, 3) if tp else "",
+            "step_file": r["step"], "gcode_file": r.get("gcode", ""),
+        }
+        for k in SETUP_COLUMNS:
+            if k not in row:
+                v = cam.get(k, "")
+                row[k] = round(v, 4) if isinstance(v, float) else v
+        rows.append(row)
+    return rows
+
+
+def write_setup_sheet(path: Path, manifest: dict) -> None:
+    import csv
+
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(SETUP_COLUMNS))
+        w.writeheader()
+        for row in _setup_rows(manifest):
+            w.writerow(row)
+
+
+def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = False, report: bool = True,
+                 progress=None) -> Path:
+    """Write the complete OUTDIR for a result, atomically.
+
+    Parameters
+    ----------
+    res : SegmentationResult
+    outdir : path
+    force : bool
+        Replace a non-empty OUTDIR (only once the new one is complete).
+    solid : bool
+        Also put the workpiece block (top split into the region faces) into assembly.step.
+    report : bool
+        Write report.html and plots/ (needs matplotlib).
+
+    Returns
+    -------
+    Path
+        OUTDIR.
+    """
+    from .progress import null_progress
+
+    progress = progress or null_progress
+    out = Path(outdir)
+    with atomic_outdir(out, force=force) as tmp:
+        write_points_csv(tmp / "points.csv", res)
+        progress("wrote points.csv")
+        man = manifest_dict(res)
+        seg = res.segmentation
+        if seg is not None and seg.regions:
+            from .occ.step import KIND_COLOURS, SOLID_COLOUR, write_assembly_step, write_region_step
+
+            (tmp / "regions").mkdir()
+            for i, r in enumerate(seg.regions):
+                attrs = {"region_id": r.id, "kind": r.kind}
+                if res.cam is not None:
+                    attrs.update(res.cam.regions[i].cam)
+                write_region_step(tmp / "regions" / f"{r.id}.step", r.face, name=r.id,
+                                  rgb=KIND_COLOURS[r.kind], attributes=attrs)
+            parts = [(r.id, r.face, KIND_COLOURS[r.kind]) for r in seg.regions]
+            block = None
+            if solid:
+                from .occ.solid import block_solid
+
+                block = ("workpiece", block_solid(res.surface, [r.face for r in seg.regions]), SOLID_COLOUR)
+            write_assembly_step(tmp / "assembly.step", parts, solid=block, name="freeseg")
+            progress(f"wrote {len(seg.regions)} region STEP files and assembly.step")
+            if res.cam is not None and res.cam.comparison is not None:
+                (tmp / "toolpaths").mkdir()
+                res.cam.write_gcode(tmp / "toolpaths")
+                progress("wrote toolpaths/*.nc")
+        write_setup_sheet(tmp / "setup_sheet.csv", man)
+        (tmp / "manifest.json").write_text(json.dumps(man, indent=2, allow_nan=False) + "\n")
+        if report:
+            try:
+                from .report import write_report
+            except ImportError:
+                write_report = None
+            if write_report is not None:
+                write_report(tmp, man, res)
+                progress("wrote report.html and plots/")
+    return out
