@@ -195,6 +195,7 @@ def _clamped_surface(ku, kv, C) -> BSplineSurface:
 
 
 SCATTER_SPACING = 1.5
+EM_RELAX = 1.5
 BORDER_WEIGHT = 30.0
 BORDER_SPANS = 3.0
 
@@ -254,32 +255,41 @@ def _fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None
     used = have.copy()
     z_mean = float(np.nanmean(Z))
     Zw = np.where(have, Z, z_mean)
-    mu_x = mu_y = opts.smoothing
+    zr = max(float(np.ptp(pts[:, 2])), 1e-3)
+    mus = [opts.smoothing, opts.smoothing]
+
+    def converge(Zw, used, max_iter=400):
+        """Fit; where nodes are missing, fill them with the fit and refit (EM, over-relaxed by
+        ``EM_RELAX``: plain EM needed hundreds of sweeps to close a 3 mm hole) until stable."""
+        prev = None
+        for it in range(max_iter):
+            Zh = ax.W.T @ Zw @ ay.W
+            if opts.smoothing is None and (it < 3 or it % 5 == 0):
+                mx, my = _gcv_grid(Zw, Zh, ax, ay, int(used.sum()))
+                mus[:] = [mx * opts.smoothing_boost, my * opts.smoothing_boost]
+            sx, sy = ax.shrink(mus[0]), ay.shrink(mus[1])
+            with np.errstate(over="ignore", invalid="ignore"):
+                C = ax.T @ (sx[:, None] * Zh * sy[None, :]) @ ay.T.T
+                F = ax.B @ C @ ay.B.T
+            if used.all() and (opts.smoothing is not None or it >= 2):
+                return C, F
+            change = np.inf if prev is None else float(np.abs(F - prev).max())
+            prev = F
+            Zw = np.where(used, Z, Zw + EM_RELAX * (F - Zw)) if it >= 3 else np.where(used, Z, F)
+            if change < 1e-8 * zr and it >= 3:
+                return C, F
+        return C, F
+
+    C, F = converge(Zw, used)
+    # probe misfires: isolated spikes of the converged residual; leave them out and refit
+    r = np.where(used, Z - F, 0.0)
+    sig = 1.4826 * np.median(np.abs(r[used]))
+    out = used & _isolated_spikes(r, max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
+    if out.any():
+        used &= ~out
+        C, F = converge(np.where(used, Z, F), used)
+    mu_x, mu_y = mus
     outliers = np.zeros(0, dtype=np.int64)
-    prev = None
-    for it in range(60):
-        Zh = ax.W.T @ Zw @ ay.W
-        if opts.smoothing is None and (it < 3 or it % 5 == 0):
-            mu_x, mu_y = _gcv_grid(Zw, Zh, ax, ay, int(used.sum()))
-            mu_x, mu_y = mu_x * opts.smoothing_boost, mu_y * opts.smoothing_boost
-        sx, sy = ax.shrink(mu_x), ay.shrink(mu_y)
-        C = ax.T @ (sx[:, None] * Zh * sy[None, :]) @ ay.T.T
-        F = ax.B @ C @ ay.B.T
-        if it == 1 or (it > 1 and outliers.size == 0 and it % 10 == 1):
-            r = np.where(used, Z - F, 0.0)
-            sig = 1.4826 * np.median(np.abs(r[used]))
-            out = used & (np.abs(r) > max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
-            if out.any():
-                used &= ~out
-        change = np.inf if prev is None else float(np.abs(F - prev).max())
-        prev = F
-        Zw = np.where(used, Z, F)
-        if used.all() and it >= 1 and opts.smoothing is not None:
-            break
-        if used.all() and it >= 3 and change < 1e-9:
-            break
-        if change < 1e-7 * max(float(np.ptp(pts[:, 2])), 1e-3) and it >= 4:
-            break
     node_out = have & ~used
     if node_out.any():
         lookup = np.full((nx, ny), -1, dtype=np.int64)
@@ -297,6 +307,23 @@ def _fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None
     between = np.abs(Fc - corners.mean(axis=0))[ok]
     layout = "grid" if have.all() else "grid_with_holes"
     return surf, z_fit, outliers, float(between.max()) if between.size else 0.0, layout, (mu_x, mu_y)
+
+
+def _isolated_spikes(r: np.ndarray, thr: float) -> np.ndarray:
+    """Probe misfires on a grid: residuals over ``thr`` that also stand out from every neighbour.
+
+    A misfire is one point; an unresolved sharp feature (a pit narrower than the pitch) leaves a
+    patch of large residuals, which is the surface, not an outlier.
+    """
+    a = np.abs(r)
+    pad = np.pad(a, 1, mode="constant")
+    neigh = np.zeros_like(a)
+    nx, ny = a.shape
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                neigh = np.maximum(neigh, pad[1 + di : 1 + di + nx, 1 + dj : 1 + dj + ny])
+    return (a > thr) & (a > 2.0 * neigh)
 
 
 def _gcv_grid(Zw, Zh, ax, ay, n_used):
