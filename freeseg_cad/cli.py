@@ -113,7 +113,7 @@ def _cmd_workpiece(a) -> int:
         c = wp.curvature(pts[:, 0], pts[:, 1])
         cls = np.where(c.K < 0, 2, np.where(c.H > 0, 1, 0))
         tmp = Path(a.truth).with_name(Path(a.truth).name + ".tmp.npz")
-        np.savez(tmp, x=pts[:, 0], y=pts[:, 1], K=c.K, H=c.H, k1=c.k1, k2=c.k2, cls=cls)
+        np.savez_compressed(tmp, x=pts[:, 0], y=pts[:, 1], K=c.K, H=c.H, k1=c.k1, k2=c.k2, cls=cls)
         os.replace(tmp, a.truth)
     if a.step:
         _write_workpiece_step(wp, a.pitch_mm, Path(a.step))
