@@ -89,7 +89,6 @@ def quadric_comparison(n: int = 10_000) -> dict:
         d = pts[nb] - pts[:, None, :]
         x, y, z = d[..., 0], d[..., 1], d[..., 2]
         A = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], axis=-1)
-        coef = np.linalg.lstsq if False else None
         AtA = np.einsum("nki,nkj->nij", A, A)
         Atz = np.einsum("nki,nk->ni", A, z)
         c = np.linalg.solve(AtA + 1e-12 * np.eye(6), Atz[..., None])[..., 0]
@@ -106,7 +105,6 @@ def quadric_comparison(n: int = 10_000) -> dict:
             "kind_agreement": float(np.mean(kind == tk)),
             "H_rel_rms": float(np.sqrt(np.mean((cur.H - truth.H) ** 2)) / np.sqrt(np.mean(truth.H**2))),
         }
-        del coef
     out["spline"]["kind_agreement"] = float(np.mean(res.kinds == tk))
     out["spline"]["H_rel_rms"] = float(
         np.sqrt(np.mean((res.curvature.H - truth.H) ** 2)) / np.sqrt(np.mean(truth.H**2)))
