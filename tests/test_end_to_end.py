@@ -1,0 +1,97 @@
+"""The whole job from the command line, judged by the design card's own checker (../shared/tools/check_outdir.py)."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CHECKER = ROOT.parent / "shared" / "tools" / "check_outdir.py"
+SAMPLES = ROOT / "models" / "samples"
+
+
+def _freeseg(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "freeseg_cad.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=900)
+
+
+def _check(kind, outdir, *extra):
+    if not CHECKER.exists():
+        pytest.skip(f"{CHECKER} is not beside this checkout")
+    r = subprocess.run([sys.executable, str(CHECKER), kind, str(outdir), *map(str, extra)], capture_output=True,
+                       text=True, timeout=600)
+    return r.returncode, (r.stdout + r.stderr).strip()
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    """A 40 mm `paper` part at 0.4 mm pitch (101 x 101 points) with tool paths."""
+    d = tmp_path_factory.mktemp("e2e")
+    cloud, truth = d / "paper40.txt", d / "paper40_truth.npz"
+    r = _freeseg("workpiece", "paper", "-o", cloud, "--size-mm", 40, "--pitch-mm", 0.4, "--seed", 3, "--truth", truth)
+    assert r.returncode == 0, r.stderr
+    out = d / "out"
+    r = _freeseg("segment", cloud, "-o", out, "--scallop-mm", 0.02)
+    assert r.returncode == 0, r.stderr
+    return cloud, truth, out
+
+
+def test_outdir_layout_and_manifest(small_run):
+    cloud, _, out = small_run
+    for name in ("manifest.json", "points.csv", "assembly.step", "setup_sheet.csv", "report.html"):
+        assert (out / name).is_file(), name
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["format"] == "freeseg-manifest" and m["version"] == 1
+    assert m["input"]["points"] == 101 * 101
+    assert m["input"]["sha256"] == hashlib.sha256(cloud.read_bytes()).hexdigest()
+    assert m["fit"]["rms_deviation_mm"] < 0.006 and m["fit"]["degree"] == [3, 3]
+    assert len(m["fit"]["poles"]) == 2
+    for reg in m["regions"]:
+        assert (out / reg["step"]).is_file()
+        assert reg["kind"] in ("convex", "concave", "saddle")
+        assert set(reg["cam"]) >= {"tool_type", "tool_diameter_mm", "spindle_rpm", "feed_mm_min", "stepover_mm",
+                                   "scallop_height_mm", "depth_of_cut_mm"}
+        assert reg["toolpath"]["length_mm"] > 0
+    c = m["comparison"]
+    assert c["time_reduction"] == pytest.approx(1 - c["segmented"]["time_s"] / c["whole"]["time_s"])
+    assert sum(r["area_mm2"] for r in m["regions"]) == pytest.approx(m["surface_area_mm2"], rel=1e-6)
+
+
+def test_points_csv_rows_are_the_input_in_order(small_run):
+    cloud, _, out = small_run
+    pts = np.loadtxt(cloud, comments="#", skiprows=2)
+    with open(out / "points.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[:9] == ["x", "y", "z", "u", "v", "K", "H", "kind", "region"]
+    assert len(rows) == len(pts)
+    xyz = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
+    assert np.abs(xyz - pts).max() < 1e-9
+
+
+@pytest.mark.parametrize("check", ["invariants", "metadata", "classify", "cam"])
+def test_design_card_checker(small_run, check):
+    _, truth, out = small_run
+    extra = [truth] if check in ("classify", "cam") else []
+    if check == "cam":
+        extra.append("min_time_reduction=0.0")  # a 40 mm part: the 15 % figure is for the 100 mm paper part
+    rc, msg = _check(check, out, *extra)
+    assert rc == 0, msg
+
+
+def test_no_toolpaths_and_refusal_of_a_non_empty_outdir(tmp_path):
+    out = tmp_path / "o"
+    r = _freeseg("segment", SAMPLES / "bumps_1mm.txt", "-o", out, "--no-toolpaths", "--no-report", "--quiet")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["comparison"] is None and all(reg["toolpath"] is None for reg in m["regions"])
+    before = sorted(p.name for p in out.iterdir())
+    r = _freeseg("segment", SAMPLES / "bumps_1mm.txt", "-o", out, "--no-toolpaths")
+    assert r.returncode == 2 and r.stderr.startswith("freeseg: error:") and "--force" in r.stderr
+    assert sorted(p.name for p in out.iterdir()) == before
