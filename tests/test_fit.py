@@ -74,7 +74,7 @@ def test_residuals_are_at_the_noise_level(cloud_of, scattered):
 
 
 # Issue 2's acceptance: H within 5 % rel. RMS; kinds >= 99 % beyond 2 mm of a kind change, >= 95 % overall.
-# Measured (1 mm grid, 3.5 µm noise, seed 1): paper 97.4 / 99.6 / 3.6 %, saddle 100 / 100 / 0.2 %,
+# Measured (1 mm grid, 3.5 µm noise, seed 1): paper 99.1 / 99.6 / 3.6 %, saddle 100 / 100 / 0.2 %,
 # peaks 96.6 / 96.2 / 2.2 %, bumps 98.3 / 98.2 / 2.3 %. On peaks and bumps the misses are points whose smaller
 # principal curvature is under ~1e-3 /mm (near parabolic lines and the part's edge) where the curvature noise of a
 # 1 mm, 3.5 µm cloud decides the sign of K: marked xfail (strict, so an improvement shows).
