@@ -1,16 +1,33 @@
-"""Reading point clouds: ``x y z`` text (whitespace or commas, ``#`` comments, optional header,
-extra columns such as RGB ignored), ``.csv``, ``.xyz``, ``.ply`` and ``.npy``.
+"""Reading point clouds: ``x y z`` text (whitespace, commas or semicolons, ``#`` comments, an
+optional header, extra columns such as RGB ignored), ``.csv``, ``.xyz``, ``.ply`` (ASCII and
+binary) and ``.npy``.
 
 Every fault is one :class:`~freeseg_cad.errors.InputError` whose message names the file, the
 line where there is one, what is wrong and what to do. The fast path is pandas' C parser (1e6
-``x y z`` lines in ~0.3 s here); only when it fails or finds a gap does a slow line-by-line scan
-run, to name the line.
+``x y z`` lines in ~0.3 s here). When it fails, or pads a short row with NaN, a line-by-line
+parser in Python takes over: it is the reference grammar (:data:`_NUM`), names the first bad line,
+or returns the same array when pandas merely disagreed about a token.
+
+Text details
+------------
+- Encodings: UTF-8 (with or without a byte-order mark), UTF-16 with a byte-order mark (Windows
+  "Unicode" exports), and Latin-1 comments and headers around ASCII numbers.
+- Lines end in ``\\n``, ``\\r\\n`` or ``\\r``; line numbers count every physical line (comments and
+  blank lines included), 1-based.
+- Separators are sniffed from the first data line: ``;`` (optionally with decimal commas,
+  ``1,5;2,25;0,5``), ``,``, or blanks/tabs (optionally with decimal commas). A separator at the
+  end of every line is tolerated, a line of only separators counts as blank.
+- A header is a first non-comment line of words only; with ``x``, ``y``, ``z`` among its names
+  those columns are used, otherwise the first three.
+- ``#`` starts a comment only at the start of a line or after a blank or separator: ``-1.#IND``
+  (an old Windows NaN) is a bad number, not ``-1.`` and a comment.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,13 +36,22 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["PointCloud", "read_cloud", "validate_points", "MIN_POINTS", "MAX_ABS_MM"]
+__all__ = ["PointCloud", "read_cloud", "validate_points", "MIN_POINTS", "MAX_ABS_MM", "MIN_EXTENT_MM"]
 
 #: Fewest points a surface fit accepts (a bicubic patch needs 16; a trustworthy one more).
 MIN_POINTS = 25
-#: Largest coordinate magnitude accepted, mm (10 m: bigger is a unit or a parsing error).
+#: Largest coordinate magnitude accepted, mm (10 km: bigger is a unit or a parsing error).
 MAX_ABS_MM = 1e7
-_NUM = re.compile(r"^[+-]?(\d+\.?\d*([eE][+-]?\d+)?|\.\d+([eE][+-]?\d+)?|nan|inf|infinity)$", re.IGNORECASE)
+#: Smallest xy extent accepted, mm (1 µm: smaller is a unit error, e.g. a cloud in metres of a tiny part).
+MIN_EXTENT_MM = 1e-3
+#: The numbers the text reader accepts (ASCII digits only; pandas' C parser agrees on these).
+_NUM = re.compile(
+    r"^[+-]?(\d+\.?\d*([eE][+-]?\d+)?|\.\d+([eE][+-]?\d+)?|nan|inf|infinity)$", re.IGNORECASE | re.ASCII
+)
+_NUM_DECIMAL_COMMA = re.compile(r"^[+-]?(\d+,?\d*([eE][+-]?\d+)?|,\d+([eE][+-]?\d+)?)$", re.ASCII)
+_EOL = re.compile(r"\r\n|\r|\n")
+_BLANKS = re.compile(r"[ \t]+")
+_HEAD_BYTES = 65536
 
 
 @dataclass(frozen=True)
@@ -52,8 +78,20 @@ class PointCloud:
 
     @classmethod
     def from_array(cls, points, *, name: str = "<array>") -> PointCloud:
-        """Validate an (n, 3) array (or (n, >=3): extra columns dropped) and wrap it."""
-        a = np.asarray(points, dtype=float)
+        """Validate an (n, 3) array (or (n, >=3): extra columns dropped) and wrap it.
+
+        Raises
+        ------
+        InputError
+            Not an (n, >=3) array of real numbers, or any fault of :func:`validate_points`.
+        """
+        try:
+            raw = np.asarray(points)
+            if raw.dtype.kind == "c":
+                raise TypeError("complex numbers")
+            a = raw.astype(float, copy=False)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise InputError(f"{name}: expected an (n, 3) array of x y z numbers ({exc})") from exc
         if a.ndim != 2 or a.shape[1] < 3:
             raise InputError(f"{name}: expected an (n, 3) array of x y z, got shape {a.shape}")
         a = np.ascontiguousarray(a[:, :3])
@@ -67,25 +105,31 @@ def read_cloud(path: str | Path) -> PointCloud:
     Parameters
     ----------
     path : str or Path
-        ``.npy`` (n, 3) array, ``.ply`` (ASCII or binary vertex element with x, y, z), anything else
-        as text with three or more numeric columns.
+        ``.npy`` (n, >=3) array, ``.ply`` (ASCII or binary vertex element with x, y, z), anything
+        else as text with three or more numeric columns. A file that starts with the ``.npy`` or
+        PLY magic is read as such whatever its name.
 
     Returns
     -------
     PointCloud
+        The points in file order, mm.
 
     Raises
     ------
     InputError
         Missing file, a directory, binary garbage, non-numeric tokens, ragged rows, fewer than 3
         columns, NaN/inf, too few points, degenerate extent, conflicting z at the same (x, y),
-        absurd magnitudes.
+        absurd magnitudes; a malformed or truncated PLY or .npy.
     """
     p = Path(path)
     name = str(path)
-    if not p.exists():
+    try:
+        exists, is_dir = p.exists(), p.is_dir()
+    except (OSError, ValueError) as exc:  # name too long, NUL byte, ...
+        raise InputError(f"{name[:200]}: not a usable file name ({exc}); check the path") from exc
+    if not exists:
         raise InputError(f"{name}: no such file; check the path")
-    if p.is_dir():
+    if is_dir:
         raise InputError(f"{name}: is a directory, not a cloud file; give the file inside it")
     try:
         data = p.read_bytes()
@@ -93,210 +137,451 @@ def read_cloud(path: str | Path) -> PointCloud:
         raise InputError(f"{name}: cannot be read ({exc.strerror}); check its permissions") from exc
     digest = hashlib.sha256(data).hexdigest()
     suffix = p.suffix.lower()
-    if suffix == ".npy":
+    if suffix == ".npy" or data.startswith(b"\x93NUMPY"):
         pts, lines = _read_npy(data, name), None
-    elif suffix == ".ply":
-        pts, lines = _read_ply(data, name), None
+    elif suffix == ".ply" or re.match(rb"ply[ \t]*\r?\n", data):
+        pts, lines = _read_ply(data, name)
     else:
         pts, lines = _read_text(data, name)
     validate_points(pts, name, lines=lines)
     return PointCloud(pts, name, digest)
 
 
-# -- formats ------------------------------------------------------------------------------------
+# -- .npy ----------------------------------------------------------------------------------------
 def _read_npy(data: bytes, name: str) -> np.ndarray:
+    """An (n, >=3) numeric array, or a 1D structured array with fields x, y, z."""
+    fmt = np.lib.format
+    hint = "save it with numpy.save(path, points) where points is (n, 3) float"
+    if not data.startswith(b"\x93NUMPY"):
+        raise InputError(f"{name}: not a .npy file (no NUMPY magic; an .npz or text renamed?); {hint}")
+    f = io.BytesIO(data)
     try:
-        a = np.load(io.BytesIO(data), allow_pickle=False)
-    except Exception as exc:  # numpy raises ValueError / OSError / EOFError on garbage
-        raise InputError(f"{name}: not a valid .npy array ({exc}); save it with numpy.save(points)") from exc
-    if a.ndim != 2 or a.shape[1] < 3 or not np.issubdtype(a.dtype, np.number):
-        raise InputError(f"{name}: .npy holds shape {a.shape} of {a.dtype}; expected (n, 3) numbers x y z")
+        version = fmt.read_magic(f)
+        if version == (1, 0):
+            shape, fortran, dtype = fmt.read_array_header_1_0(f)
+        elif version in ((2, 0), (3, 0)):
+            shape, fortran, dtype = fmt.read_array_header_2_0(f)
+        else:
+            raise ValueError(f"unsupported .npy version {version}")
+    except Exception as exc:  # numpy raises ValueError / SyntaxError / EOFError on garbage
+        raise InputError(f"{name}: not a valid .npy array ({exc}); {hint}") from exc
+    if dtype.hasobject:
+        raise InputError(f"{name}: .npy holds Python objects, which are not read (unsafe); {hint}")
+    count = math.prod(shape)
+    need = count * dtype.itemsize
+    have = len(data) - f.tell()
+    if need > have:
+        raise InputError(
+            f"{name}: .npy is truncated: shape {shape} needs {need} bytes of data, the file has {have}"
+        )
+    try:
+        flat = np.frombuffer(data, dtype=dtype, count=count, offset=f.tell())
+        a = flat.reshape(shape, order="F" if fortran else "C")
+    except (ValueError, TypeError) as exc:
+        raise InputError(
+            f"{name}: .npy data cannot be read as shape {shape} of {dtype} ({exc}); {hint}"
+        ) from exc
+    if a.dtype.names is not None:
+        names = [n.lower() for n in a.dtype.names]
+        if a.ndim == 1 and {"x", "y", "z"} <= set(names):
+            try:
+                return np.column_stack([a[a.dtype.names[names.index(c)]].astype(float) for c in "xyz"])
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"{name}: .npy fields x, y, z are not numbers ({exc}); {hint}") from exc
+        raise InputError(f"{name}: .npy holds a record array with fields {a.dtype.names}; {hint}")
+    if a.ndim == 2 and a.shape[0] == 3 and a.shape[1] > 3 and a.dtype.kind in "iuf":
+        raise InputError(
+            f"{name}: .npy holds shape {a.shape}: transposed? expected (n, 3) rows x y z; save points.T"
+        )
+    if a.ndim != 2 or a.shape[1] < 3 or a.dtype.kind not in "iuf":
+        raise InputError(
+            f"{name}: .npy holds shape {a.shape} of {a.dtype}; expected (n, 3) real numbers x y z"
+        )
     return np.ascontiguousarray(a[:, :3], dtype=float)
 
 
+# -- .ply ----------------------------------------------------------------------------------------
 _PLY_TYPES = {
-    "char": "i1", "uchar": "u1", "short": "i2", "ushort": "u2", "int": "i4", "uint": "u4",
-    "float": "f4", "double": "f8", "int8": "i1", "uint8": "u1", "int16": "i2", "uint16": "u2",
-    "int32": "i4", "uint32": "u4", "float32": "f4", "float64": "f8",
+    "char": "i1",
+    "uchar": "u1",
+    "short": "i2",
+    "ushort": "u2",
+    "int": "i4",
+    "uint": "u4",
+    "float": "f4",
+    "double": "f8",
+    "int8": "i1",
+    "uint8": "u1",
+    "int16": "i2",
+    "uint16": "u2",
+    "int32": "i4",
+    "uint32": "u4",
+    "float32": "f4",
+    "float64": "f8",
 }
+_PLY_FORMATS = ("ascii", "binary_little_endian", "binary_big_endian")
 
 
-def _read_ply(data: bytes, name: str) -> np.ndarray:
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
-        raise InputError(f"{name}: line 1: not a PLY file (no 'ply' magic or no end_header)")
-    header = data[:end].decode("ascii", "replace").splitlines()
-    body_start = data.index(b"\n", end) + 1
-    fmt, elements, current = None, [], None
+def _read_ply(data: bytes, name: str):
+    """The vertex element's x, y, z; ``(points (n, 3), line numbers or None)``."""
+    m = re.search(rb"^end_header[ \t]*(\r\n|\r|\n|$)", data[: 1 << 20], re.MULTILINE)
+    if not data.startswith(b"ply") or m is None:
+        raise InputError(
+            f"{name}: line 1: not a PLY file (no 'ply' magic or no end_header line); "
+            "export the cloud as PLY vertices or x y z text"
+        )
+    header = _EOL.split(data[: m.start()].decode("latin-1"))
+    if header and header[-1] == "":
+        header.pop()
+    end_line = len(header) + 1
+    body = data[m.end() :]
+    fmt, elements = None, []
     for i, line in enumerate(header, 1):
         tok = line.split()
-        if not tok:
+        if i == 1:
+            if tok != ["ply"]:
+                raise InputError(f"{name}: line 1: {line.strip()!r} where a PLY file starts with 'ply'")
             continue
+        if not tok or tok[0] in ("comment", "obj_info"):
+            continue
+
+        def bad(what: str, i=i, line=line) -> InputError:
+            return InputError(f"{name}: line {i}: {what} in the PLY header ({line.strip()[:80]!r})")
+
         if tok[0] == "format":
-            fmt = tok[1] if len(tok) > 1 else None
+            if len(tok) < 2 or tok[1] not in _PLY_FORMATS:
+                raise bad(f"unknown format (expected one of {', '.join(_PLY_FORMATS)})")
+            fmt = tok[1]
         elif tok[0] == "element":
-            current = [tok[1], int(tok[2]), []]
-            elements.append(current)
-        elif tok[0] == "property" and current is not None:
-            if tok[1] == "list":
-                current[2].append((tok[-1], None))
-            elif tok[1] in _PLY_TYPES:
-                current[2].append((tok[2], _PLY_TYPES[tok[1]]))
+            if len(tok) != 3 or not tok[2].isdigit():
+                raise bad("a malformed element line (expected 'element NAME COUNT')")
+            elements.append((tok[1], int(tok[2]), []))
+        elif tok[0] == "property":
+            if not elements:
+                raise bad("a property before any element")
+            props = elements[-1][2]
+            if len(tok) == 5 and tok[1] == "list" and tok[2] in _PLY_TYPES and tok[3] in _PLY_TYPES:
+                props.append((tok[4], None))
+            elif len(tok) == 3 and tok[1] in _PLY_TYPES:
+                props.append((tok[2], _PLY_TYPES[tok[1]]))
             else:
-                raise InputError(f"{name}: line {i}: unknown PLY property type {tok[1]!r}")
+                raise bad("a malformed property line (expected 'property TYPE NAME' with a PLY type)")
+        else:
+            raise bad(f"unknown keyword {tok[0]!r}")
+    if fmt is None:
+        raise InputError(f"{name}: the PLY header has no format line; expected 'format ascii 1.0' or binary")
     if not elements or elements[0][0] != "vertex":
         raise InputError(f"{name}: PLY has no leading 'vertex' element; export the cloud as vertices")
     _, count, props = elements[0]
     names = [n for n, _ in props]
-    if not {"x", "y", "z"} <= set(names) or any(t is None for _, t in props):
-        raise InputError(f"{name}: PLY vertex element needs scalar x, y, z properties (has {names})")
-    body = data[body_start:]
+    if not {"x", "y", "z"} <= set(names) or any(t is None for _, t in props) or len(set(names)) != len(names):
+        raise InputError(f"{name}: PLY vertex element needs distinct scalar x, y, z properties (has {names})")
+    cols = [names.index(c) for c in "xyz"]
     if fmt == "ascii":
-        rows, _ = _read_text(body, name, offset=len(header) + 1, allow_header=False, min_cols=len(names))
-        arr = rows if rows.shape[0] <= count else rows[:count]
-        if arr.shape[0] < count:
-            raise InputError(f"{name}: PLY promises {count} vertices, holds {arr.shape[0]}")
-        return np.column_stack([arr[:, names.index(c)] for c in "xyz"])
-    if fmt in ("binary_little_endian", "binary_big_endian"):
-        order = "<" if fmt == "binary_little_endian" else ">"
-        dt = np.dtype([(n, order + t) for n, t in props])
-        if len(body) < dt.itemsize * count:
-            raise InputError(f"{name}: PLY promises {count} vertices but the file is truncated")
-        v = np.frombuffer(body, dtype=dt, count=count)
-        return np.column_stack([v[c].astype(float) for c in "xyz"])
-    raise InputError(f"{name}: unknown PLY format {fmt!r}")
+        if count == 0:
+            return np.zeros((0, 3)), None
+        a, lines, _ = _parse_table(
+            body, name, offset=end_line, allow_header=False, min_cols=len(names), nrows=count
+        )
+        if a.shape[1] != len(names):
+            raise InputError(
+                f"{name}: line {lines[0]}: {a.shape[1]} values where the header declares "
+                f"{len(names)} vertex properties ({' '.join(names)})"
+            )
+        if a.shape[0] < count:
+            raise InputError(f"{name}: PLY promises {count} vertices, holds {a.shape[0]} (truncated?)")
+        return np.ascontiguousarray(a[:, cols]), lines
+    order = "<" if fmt == "binary_little_endian" else ">"
+    dt = np.dtype([(f"f{k}", order + t) for k, (_, t) in enumerate(props)])
+    if len(body) < dt.itemsize * count:
+        raise InputError(
+            f"{name}: PLY promises {count} vertices ({dt.itemsize * count} bytes) but holds "
+            f"{len(body)} bytes after the header: truncated"
+        )
+    v = np.frombuffer(body, dtype=dt, count=count)
+    return np.column_stack([v[f"f{k}"].astype(float) for k in cols]), None
 
 
-def _read_text(data: bytes, name: str, *, offset: int = 0, allow_header: bool = True, min_cols: int = 3):
-    """Parse text; return ``(points (n, >=3), line numbers or None)``."""
-    import pandas as pd
+# -- text ----------------------------------------------------------------------------------------
+def _read_text(data: bytes, name: str):
+    """``(points (n, 3), line numbers)`` of an x y z text file."""
+    a, lines, names = _parse_table(data, name)
+    if names is not None and {"x", "y", "z"} <= set(names) and len(names) == a.shape[1]:
+        return np.ascontiguousarray(a[:, [names.index(c) for c in "xyz"]]), lines
+    return np.ascontiguousarray(a[:, :3]), lines
 
-    head = data[:65536]
+
+def _decode(data: bytes, name: str) -> tuple[bytes, str]:
+    """Normalise the encoding; return ``(bytes for the parser, its encoding)``."""
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        try:
+            data = data.decode("utf-16").encode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise InputError(
+                f"{name}: starts like UTF-16 text but is not ({exc.reason}); save it as UTF-8 text"
+            ) from exc
+    elif data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    head = data[:_HEAD_BYTES]
     if b"\x00" in head:
         raise InputError(f"{name}: looks binary (NUL bytes), not x y z text; export the cloud as text")
     try:
-        text_head = head.decode("utf-8")
+        head.decode("utf-8")
+        return data, "utf-8"
     except UnicodeDecodeError as exc:
-        if exc.start < len(head) - 4:
+        if exc.start >= len(head) - 4 and len(data) > len(head):  # a character cut by the head
+            return data, "utf-8"
+        start = exc.start
+    # Latin-1 comments or header words around ASCII numbers are text; anything else is not
+    for line in _EOL.split(head.decode("latin-1")):
+        if not line.split("#", 1)[0].isascii():
             raise InputError(
-                f"{name}: is not text (invalid UTF-8 at byte {exc.start}); export the cloud as x y z text"
-            ) from exc
-        text_head = head[: exc.start].decode("utf-8")
-    lines = text_head.splitlines()
-    first, header_lines = None, 0
-    for i, line in enumerate(lines):
-        s = line.split("#", 1)[0].strip()
-        if not s:
-            continue
-        first = (i, s)
-        break
-    if first is None:
-        raise InputError(f"{name}: holds no data lines (empty or comments only); expected x y z per line")
-    comma = "," in first[1] or ";" in first[1]
-    sep = "," if "," in first[1] else (";" if ";" in first[1] else None)
-    tokens = _split(first[1], sep)
-    numeric = [bool(_NUM.match(t)) for t in tokens]
-    names = None
-    if not all(numeric):
-        if allow_header and not any(numeric):
-            header_lines = first[0] + 1
-            names = [t.strip().lower() for t in tokens]
-        else:
-            bad = tokens[numeric.index(False)]
-            raise InputError(
-                f"{name}: line {first[0] + 1 + offset}: {bad!r} is not a number; expected x y z numbers"
+                f"{name}: is not text (invalid UTF-8 at byte {start}); export the cloud as x y z text"
             )
-    try:
-        df = pd.read_csv(
-            io.BytesIO(data),
-            sep=sep if comma else r"\s+",
-            header=None,
-            comment="#",
-            skiprows=header_lines,
-            skip_blank_lines=True,
-            dtype=np.float64,
-            engine="c",
-            skipinitialspace=True,
-        )
-    except pd.errors.EmptyDataError:
-        raise InputError(f"{name}: has a header but no data lines; expected x y z per line") from None
-    except (ValueError, pd.errors.ParserError, UnicodeDecodeError):
-        _scan_for_fault(data, name, sep, header_lines, offset, min_cols)
-        raise InputError(f"{name}: cannot be parsed as x y z text; check the separators") from None
-    a = df.to_numpy(dtype=float)
-    if a.shape[1] < 3:
-        line = header_lines + 1 + offset if header_lines else first[0] + 1 + offset
-        raise InputError(
-            f"{name}: line {line}: {a.shape[1]} column(s); expected at least 3 (x y z), extra columns are ignored"
-        )
-    if names is not None and {"x", "y", "z"} <= set(names) and len(names) == a.shape[1]:
-        a = a[:, [names.index("x"), names.index("y"), names.index("z")]]
-    a3 = np.ascontiguousarray(a[:, :3])
-    if np.isnan(a).any():
-        # pandas pads short rows with NaN: tell a literal NaN from a missing field
-        _scan_for_fault(data, name, sep, header_lines, offset, min_cols)
-    return a3, _LineMap(data, sep, header_lines, offset)
+    return data, "latin-1"
+
+
+def _lines(text: str):
+    """``(line number, content without comment, stripped)`` of every line with content."""
+    for i, line in enumerate(_EOL.split(text), 1):
+        s = line.split("#", 1)[0].strip()
+        if s:
+            yield i, s
+
+
+def _sniff(line: str) -> tuple[str | None, str]:
+    """``(separator or None for blanks, decimal mark)`` that splits ``line`` into numbers."""
+    cands = []
+    if ";" in line:
+        cands += [(";", ","), (";", ".")] if "," in line else [(";", ".")]
+    if "," in line:
+        cands += [(",", "."), (None, ",")]
+    cands.append((None, "."))
+    ok = [(sep, dec) for sep, dec in cands if all(_is_num(t, dec) for t in _split(line, sep))]
+    for sep, dec in ok:
+        if len(_split(line, sep)) >= 3:
+            return sep, dec
+    return ok[0] if ok else cands[0]
+
+
+def _is_num(tok: str, decimal: str) -> bool:
+    tok = tok.strip('"')
+    return bool((_NUM_DECIMAL_COMMA if decimal == "," else _NUM).match(tok))
 
 
 def _split(s: str, sep: str | None) -> list[str]:
     if sep is None:
-        return s.split()
-    return [t.strip() for t in s.split(sep)]
+        return _BLANKS.split(s)
+    toks = [t.strip(" \t") for t in s.split(sep)]
+    if len(toks) > 1 and toks[-1] == "":  # a separator at the end of the line
+        toks.pop()
+    return toks
 
 
-def _iter_data_lines(data: bytes, skip: int):
-    text = data.decode("utf-8", "replace")
-    for i, line in enumerate(text.splitlines()):
-        if i < skip:
-            continue
-        s = line.split("#", 1)[0].strip()
-        if s:
-            yield i + 1, s
+def _parse_table(
+    data: bytes,
+    name: str,
+    *,
+    offset: int = 0,
+    allow_header: bool = True,
+    min_cols: int = 3,
+    nrows: int | None = None,
+):
+    """Parse numeric text; return ``(array (n, ncol), line numbers, header names or None)``."""
+    import pandas as pd
 
-
-def _scan_for_fault(data: bytes, name: str, sep, header_lines: int, offset: int, min_cols: int) -> None:
-    """Find the first bad line and raise its error (slow path, only on failure)."""
-    ncol = None
-    for lineno, s in _iter_data_lines(data, header_lines):
-        toks = _split(s, sep)
-        for t in toks:
-            if not _NUM.match(t):
-                raise InputError(f"{name}: line {lineno + offset}: {t!r} is not a number; expected x y z numbers")
-        if ncol is None:
-            ncol = len(toks)
-            if ncol < min_cols:
+    if offset == 0:
+        data, encoding = _decode(data, name)
+    else:
+        encoding = "latin-1"
+    firsts = _first_lines(data, encoding)
+    if not firsts:
+        raise InputError(f"{name}: holds no data lines (empty or comments only); expected x y z per line")
+    first = firsts[0]
+    header_lines, names = 0, None
+    words = [t for t in re.split(r"[\s,;]+", first[1]) if t]
+    numeric = [_is_num(t, ".") or _is_num(t, ",") for t in words]
+    data_line = first
+    if not all(numeric):
+        if allow_header and not any(numeric):
+            header_lines = first[0]
+            if len(firsts) < 2:
                 raise InputError(
-                    f"{name}: line {lineno + offset}: {ncol} column(s); expected at least {min_cols} (x y z)"
+                    f"{name}: line {first[0] + offset}: a header but no data lines after it; "
+                    "expected x y z per line"
                 )
-        elif len(toks) != ncol:
+            data_line = firsts[1]
+        else:
+            bad = words[numeric.index(False)]
             raise InputError(
-                f"{name}: line {lineno + offset}: {len(toks)} columns where line(s) before have {ncol}; "
+                f"{name}: line {first[0] + offset}: {bad!r} is not a number; expected x y z numbers"
+            )
+    sep, decimal = _sniff(data_line[1])
+    if header_lines:
+        hs = ";" if sep == ";" else ("," if sep == "," else None)
+        names = [t.strip('"').strip().lower() for t in _split(first[1], hs)]
+    slow = _windows_nan(data)  # pandas would read '-1.#IND' as -1 and a comment
+    a = None
+    if not slow:
+        try:
+            df = pd.read_csv(
+                io.BytesIO(data),
+                sep=sep if sep else r"\s+",
+                decimal=decimal,
+                header=None,
+                comment="#",
+                skiprows=header_lines,
+                skip_blank_lines=True,
+                dtype=np.float64,
+                engine="c",
+                skipinitialspace=True,
+                nrows=nrows,
+                encoding=encoding,
+                encoding_errors="replace",
+                na_filter=True,
+                quoting=0,
+            )
+            a = df.to_numpy(dtype=float)
+        except pd.errors.EmptyDataError:
+            raise InputError(
+                f"{name}: holds no data lines after the header; expected x y z per line"
+            ) from None
+        except (ValueError, pd.errors.ParserError, UnicodeDecodeError, OverflowError):
+            slow = True
+    if not slow:
+        if sep is not None and a.shape[1] > min_cols and np.isnan(a[:, -1]).all():
+            a = a[:, :-1]  # a separator at the end of every line
+        if np.isnan(a).any():
+            slow = True  # pandas pads short rows and reads 'NA' etc. as NaN: tell them apart
+        elif a.shape[1] < min_cols:
+            raise InputError(
+                f"{name}: line {data_line[0] + offset}: {a.shape[1]} column(s); {_want(min_cols)}"
+            )
+    if slow:
+        text = data.decode(encoding, "replace")
+        a, lines = _slow_parse(text, name, sep, decimal, header_lines, offset, min_cols, nrows)
+        return a, lines, names
+    return a, _LineMap(data, encoding, header_lines, offset), names
+
+
+def _first_lines(data: bytes, encoding: str, k: int = 2) -> list[tuple[int, str]]:
+    """The first ``k`` lines with content (from the head; from the whole text after a long preamble)."""
+    out = []
+    for line in _lines(data[:_HEAD_BYTES].decode(encoding, "replace")):
+        out.append(line)
+        if len(out) == k:
+            return out
+    if len(data) > _HEAD_BYTES:
+        out = []
+        for line in _lines(data.decode(encoding, "replace")):
+            out.append(line)
+            if len(out) == k:
+                break
+    return out
+
+
+_WINDOWS_NAN_TOKEN = re.compile(r"[+-]?\d*\.#\S*")
+
+
+def _windows_nan(data: bytes) -> bool:
+    """True if a ``#`` follows a point, as in ``-1.#IND``, ``1.#QNAN``, ``1.#INF`` or ``1.#QO`` (old
+    MSVC output for NaN and inf, which pandas would read as ``-1.`` and a comment). ~30 ms at 1e6 lines."""
+    b = np.frombuffer(data, dtype=np.uint8)
+    at = np.flatnonzero(b[1:] == 35)
+    return bool(at.size) and bool((b[at] == 46).any())
+
+
+def _slow_parse(
+    text: str, name: str, sep, decimal: str, header_lines: int, offset: int, min_cols: int, nrows: int | None
+):
+    """The reference parser: every line checked; raises at the first fault."""
+    rows, linenos, ncol = [], [], None
+    for i, line in enumerate(_EOL.split(text), 1):
+        if i <= header_lines:
+            continue
+        body, hashmark, rest = line.partition("#")
+        s = body.strip()
+        if hashmark and body.endswith(".") and (m := _WINDOWS_NAN_TOKEN.search(line)):
+            raise InputError(
+                f"{name}: line {i + offset}: {m.group(0)[:40]!r} is not a number (a Windows NaN or "
+                "inf); remove or re-measure the point"
+            )
+        if not s:
+            continue
+        toks = _split(s, sep)
+        if all(t == "" for t in toks):
+            continue  # a line of separators only (spreadsheet exports)
+        vals = []
+        for t in toks:
+            t = t.strip('"')
+            if t == "":
+                raise InputError(
+                    f"{name}: line {i + offset}: an empty field (two separators in a row); "
+                    "expected x y z numbers"
+                )
+            if not _is_num(t, decimal):
+                raise InputError(
+                    f"{name}: line {i + offset}: {t[:40]!r} is not a number; expected x y z numbers"
+                )
+            vals.append(float(t.replace(",", ".")) if decimal == "," else float(t))
+        if ncol is None:
+            ncol = len(vals)
+            if ncol < min_cols:
+                raise InputError(f"{name}: line {i + offset}: {ncol} column(s); {_want(min_cols)}")
+        elif len(vals) != ncol:
+            raise InputError(
+                f"{name}: line {i + offset}: {len(vals)} columns where the lines before have {ncol}; "
                 "every row needs the same columns"
             )
-        for t in toks[:3]:
-            if t.lower() in ("nan",):
-                raise InputError(f"{name}: line {lineno + offset}: NaN; remove or re-measure the point")
+        rows.append(vals)
+        linenos.append(i + offset)
+        if nrows is not None and len(rows) >= nrows:
+            break
+    if not rows:
+        raise InputError(f"{name}: holds no data lines; expected x y z per line")
+    return np.asarray(rows, dtype=float), np.asarray(linenos, dtype=np.int64)
+
+
+def _want(min_cols: int) -> str:
+    if min_cols == 3:
+        return "expected at least 3 (x y z), extra columns are ignored"
+    return f"expected {min_cols}, one per vertex property of the PLY header"
 
 
 class _LineMap:
     """Line numbers of data rows, computed only when an error needs one."""
 
-    def __init__(self, data: bytes, sep, header_lines: int, offset: int):
-        self._args = (data, header_lines, offset)
+    def __init__(self, data: bytes, encoding: str, header_lines: int, offset: int):
+        self._args = (data, encoding, header_lines, offset)
 
     def __getitem__(self, row: int) -> int:
-        data, header_lines, offset = self._args
-        for k, (lineno, _) in enumerate(_iter_data_lines(data, header_lines)):
+        data, encoding, header_lines, offset = self._args
+        k = -1
+        for lineno, s in _lines(data.decode(encoding, "replace")):
+            if lineno <= header_lines or not s.strip(",; \t"):
+                continue
+            k += 1
             if k == row:
                 return lineno + offset
         return -1
 
 
+# -- checks --------------------------------------------------------------------------------------
 def validate_points(pts: np.ndarray, name: str, *, lines=None) -> None:
     """Check a parsed cloud; raise :class:`InputError` naming the fault (and line, for text).
 
-    Checks: finite, at least :data:`MIN_POINTS`, magnitudes under :data:`MAX_ABS_MM`, a 2D extent
-    in xy (not one point, not a line), and a height field (no two z at the same x, y).
+    Parameters
+    ----------
+    pts : (n, 3) float
+        x, y, z, mm.
+    name : str
+        The file name for the message.
+    lines : indexable, optional
+        ``lines[row]`` is the 1-based line number of row ``row`` (text files).
+
+    Checks: finite, magnitudes under :data:`MAX_ABS_MM`, at least :data:`MIN_POINTS`, a 2D
+    extent in xy of at least :data:`MIN_EXTENT_MM` (not one point, not a line), and a height
+    field (no two z at the same x, y; exact duplicates are allowed).
     """
 
     def where(row: int) -> str:
@@ -314,8 +599,8 @@ def validate_points(pts: np.ndarray, name: str, *, lines=None) -> None:
     if big.any():
         r = int(np.argmax(big))
         raise InputError(
-            f"{name}: {where(r)}: coordinate {np.abs(pts[r]).max():.3g} mm is absurd (over {MAX_ABS_MM:.0e} mm); "
-            "the cloud must be in mm"
+            f"{name}: {where(r)}: coordinate {np.abs(pts[r]).max():.3g} mm is absurd "
+            f"(over {MAX_ABS_MM:.0e} mm); the cloud must be in mm"
         )
     if n < MIN_POINTS:
         raise InputError(f"{name}: only {n} points; a surface fit needs at least {MIN_POINTS}")
@@ -329,7 +614,14 @@ def validate_points(pts: np.ndarray, name: str, *, lines=None) -> None:
     if sv[-1] <= 1e-6 * sv[0]:
         raise InputError(f"{name}: the points lie on a line in xy; a surface needs an area of points")
     if ext.min() <= 1e-6 * scale:
-        raise InputError(f"{name}: the cloud has no extent in {'xy'[int(np.argmin(ext))]}; a surface needs an area")
+        raise InputError(
+            f"{name}: the cloud has no extent in {'xy'[int(np.argmin(ext))]}; a surface needs an area"
+        )
+    if ext.max() < MIN_EXTENT_MM:
+        raise InputError(
+            f"{name}: the cloud spans only {ext.max():.3g} mm in xy; the cloud must be in mm "
+            "(is it in metres?)"
+        )
     # height field: quantise (x, y) to 1e-9 of the extent and look for equal keys with different z
     q = max(float(ext.max()) * 1e-9, 1e-12)
     ix = np.round((xy[:, 0] - xy[:, 0].min()) / q).astype(np.int64)
@@ -346,6 +638,7 @@ def validate_points(pts: np.ndarray, name: str, *, lines=None) -> None:
             j = int(np.argmax(clash))
             a, b = sorted((int(order[same[j]]), int(order[same[j] + 1])))
             raise InputError(
-                f"{name}: {where(a)} and {where(b)} have the same (x, y) = ({pts[a, 0]:g}, {pts[a, 1]:g}) with z "
-                f"{pts[a, 2]:g} and {pts[b, 2]:g}: not a height field over xy (two layers?); keep one surface"
+                f"{name}: {where(a)} and {where(b)} have the same (x, y) = ({pts[a, 0]:g}, {pts[a, 1]:g}) "
+                f"with z {pts[a, 2]:g} and {pts[b, 2]:g}: not a height field over xy (two layers?); "
+                "keep one surface"
             )
