@@ -1,0 +1,292 @@
+"""Trimmed sub-faces on one B-spline surface, from a partition of its parameter domain (OCP).
+
+Each region of a :class:`freeseg_cad.boundary.Partition` becomes one face on the *same*
+``Geom_BSplineSurface`` (converted once). The faces are built bottom-up so that neighbours share
+topology, which is what makes them tile the parent face without sewing:
+
+- one ``TopoDS_Vertex`` per partition vertex, at ``S(u, v)``;
+- one ``TopoDS_Edge`` per partition edge: a ``Geom2d_Line`` segment in (u, v) as the pcurve on the
+  surface (``BRepBuilderAPI_MakeEdge(curve2d, surface, V1, V2, 0, length)``), its 3D curve from
+  ``BRepLib.BuildCurves3d`` at ``TOL.edge_tol_mm`` (1e-7 mm; DESIGN.md: the default tolerance failed
+  a check after a STEP round trip). The neighbour on the other side takes the same edge reversed;
+- wires assembled with ``BRep_Builder`` (no copies, no re-ordering), the outer loop
+  counter-clockwise in (u, v) and holes clockwise, so the region is on the left of every edge and
+  each face is ``FORWARD`` with the surface's own normal (up for the graph surfaces).
+
+Nothing is sewn or "fixed" afterwards; :func:`tiling_report` checks the result the way
+``check_outdir.py invariants`` does (BRepCheck, areas, sewing at 1e-3 mm: free edges only on the
+outer boundary, no edge in three faces), optionally after a STEP round trip of every face.
+OpenCascade failures are raised as :class:`freeseg_cad.errors.TrimError`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..constants import TOL
+from ..errors import TrimError
+from ..surface import BSplineSurface
+from .surface import face_area, to_geom_surface
+
+__all__ = ["TrimmedFaces", "TilingReport", "build_trimmed_faces", "tiling_report"]
+
+
+@dataclass(frozen=True, eq=False)
+class TrimmedFaces:
+    """The sub-faces and their parent.
+
+    Attributes
+    ----------
+    faces : tuple of cadquery.Face
+        One per region, in the partition's region order.
+    parent : cadquery.Face
+        The untrimmed face over the whole domain, on the same ``Geom_BSplineSurface``.
+    areas_mm2 : (r,) float
+        Area of every face (``BRepGProp`` precise overload, tol 1e-9), or NaN when not asked for.
+    parent_area_mm2 : float
+    """
+
+    faces: tuple
+    parent: object
+    areas_mm2: np.ndarray
+    parent_area_mm2: float
+
+
+def build_trimmed_faces(
+    surface: BSplineSurface,
+    vertices_uv: np.ndarray,
+    edges: np.ndarray,
+    loops: Sequence[Sequence[np.ndarray]],
+    *,
+    tol_mm: float = TOL.edge_tol_mm,
+    progress: Callable[[str, float], None] | None = None,
+    areas: bool = True,
+) -> TrimmedFaces:
+    """One trimmed face per region, neighbours sharing edges.
+
+    Parameters
+    ----------
+    surface : BSplineSurface
+    vertices_uv : (nv, 2) float
+        Partition vertices in the parameter domain, mm.
+    edges : (ne, 2) int
+        Start and end vertex of each partition edge (straight in uv).
+    loops : sequence of sequences of (k,) int
+        Per region, the outer loop first and then its holes, as signed edge references (``e``
+        forwards, ``~e`` backwards); the region lies left of each loop.
+    tol_mm : float
+        Tolerance of vertices and of the 3D edge curves.
+    progress : callable, optional
+        ``progress(stage, fraction)`` called now and then.
+    areas : bool
+        Compute the areas with ``BRepGProp`` (tol 1e-9): a few ms per edge of each face, seconds
+        for a refined segmentation; without, ``areas_mm2`` and ``parent_area_mm2`` are NaN.
+
+    Returns
+    -------
+    TrimmedFaces
+
+    Raises
+    ------
+    TrimError
+        OpenCascade failed to build an edge, a 3D curve or a face, or a face is not valid.
+    """
+    import cadquery as cq
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakeVertex
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.BRepLib import BRepLib
+    from OCP.Geom2d import Geom2d_Line
+    from OCP.gp import gp_Dir2d, gp_Pnt, gp_Pnt2d
+    from OCP.TopoDS import TopoDS_Face, TopoDS_Wire
+
+    V = np.asarray(vertices_uv, float)
+    E = np.asarray(edges, np.int64)
+    if V.ndim != 2 or V.shape[1] != 2 or E.ndim != 2 or E.shape[1] != 2:
+        raise ValueError(f"vertices must be (nv, 2) and edges (ne, 2), got {V.shape} and {E.shape}")
+    try:
+        geom = to_geom_surface(surface)
+        u0, u1, v0, v1 = surface.domain
+        mk = BRepBuilderAPI_MakeFace(geom, u0, u1, v0, v1, tol_mm)
+        if not mk.IsDone():
+            raise TrimError(f"OpenCascade could not make the parent face (error {mk.Error()})")
+        parent = mk.Face()
+        P3 = surface.evaluate(V[:, 0], V[:, 1])
+        verts = [BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, p))).Vertex() for p in P3]
+        occ_edges = []
+        n_e = len(E)
+        for k, (a, b) in enumerate(E):
+            pa, pb = V[a], V[b]
+            d = pb - pa
+            length = float(np.hypot(d[0], d[1]))
+            if not length > 0:
+                raise TrimError(f"edge {k} has zero length in the parameter domain")
+            line = Geom2d_Line(gp_Pnt2d(float(pa[0]), float(pa[1])), gp_Dir2d(float(d[0]), float(d[1])))
+            me = BRepBuilderAPI_MakeEdge(line, geom, verts[a], verts[b], 0.0, length)
+            if not me.IsDone():
+                raise TrimError(f"OpenCascade could not make edge {k} (error {me.Error()})")
+            edge = me.Edge()
+            if not BRepLib.BuildCurves3d_s(edge, tol_mm):
+                raise TrimError(f"OpenCascade could not build the 3D curve of edge {k} at {tol_mm} mm")
+            occ_edges.append(edge)
+            if progress is not None and k % 500 == 0:
+                progress("trim edges", k / max(n_e, 1))
+        builder = BRep_Builder()
+        faces = []
+        for r, region_loops in enumerate(loops):
+            face = TopoDS_Face()
+            builder.MakeFace(face, geom, tol_mm)
+            for loop in region_loops:
+                wire = TopoDS_Wire()
+                builder.MakeWire(wire)
+                for ref in np.asarray(loop).tolist():
+                    builder.Add(wire, occ_edges[ref] if ref >= 0 else occ_edges[~ref].Reversed())
+                wire.Closed(True)
+                builder.Add(face, wire)
+            if not BRepCheck_Analyzer(face).IsValid():
+                raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck)")
+            faces.append(cq.Face(face))
+            if progress is not None and r % 50 == 0:
+                progress("trim faces", r / max(len(loops), 1))
+        if areas:
+            face_areas = np.array([face_area(f) for f in faces])
+            parent_area = face_area(parent)
+        else:
+            face_areas, parent_area = np.full(len(faces), np.nan), float("nan")
+    except TrimError:
+        raise
+    except Exception as exc:  # OCP raises Standard_Failure subclasses and RuntimeError
+        raise TrimError(f"OpenCascade failed while trimming the surface: {exc}") from exc
+    return TrimmedFaces(tuple(faces), cq.Face(parent), face_areas, float(parent_area))
+
+
+@dataclass(frozen=True)
+class TilingReport:
+    """How well faces tile their parent (the checks of ``check_outdir.py invariants``).
+
+    Attributes
+    ----------
+    n_faces, n_valid : int
+        Faces, and faces ``BRepCheck_Analyzer`` calls valid.
+    area_sum_mm2, parent_area_mm2 : float
+    area_rel_error : float
+        ``|sum - parent| / parent``.
+    n_free_edges : int
+        Free edges after sewing all faces (tolerance ``sew_tol_mm``).
+    n_free_interior : int
+        Free edges with a point farther than 1e-2 mm from the faces' outer xy bounding box: gaps.
+    n_multiple_edges : int
+        Edges shared by three or more faces: overlaps.
+    """
+
+    n_faces: int
+    n_valid: int
+    area_sum_mm2: float
+    parent_area_mm2: float
+    area_rel_error: float
+    n_free_edges: int
+    n_free_interior: int
+    n_multiple_edges: int
+
+    @property
+    def ok(self) -> bool:
+        """Valid faces, areas within 1e-6, no gap, no overlap."""
+        return (
+            self.n_valid == self.n_faces
+            and self.area_rel_error <= 1e-6
+            and self.n_free_interior == 0
+            and self.n_multiple_edges == 0
+            and self.n_free_edges > 0
+        )
+
+
+def _step_round_trip(face, path):
+    from OCP.IFSelect import IFSelect_RetDone
+    from OCP.STEPControl import STEPControl_AsIs, STEPControl_Reader, STEPControl_Writer
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS
+
+    w = STEPControl_Writer()
+    w.Transfer(getattr(face, "wrapped", face), STEPControl_AsIs)
+    if w.Write(str(path)) != IFSelect_RetDone:
+        raise TrimError(f"could not write {path}")
+    r = STEPControl_Reader()
+    if r.ReadFile(str(path)) != IFSelect_RetDone:
+        raise TrimError(f"could not read back {path}")
+    r.TransferRoots()
+    ex = TopExp_Explorer(r.OneShape(), TopAbs_FACE)
+    out = []
+    while ex.More():
+        out.append(TopoDS.Face_s(ex.Current()))
+        ex.Next()
+    return out
+
+
+def tiling_report(faces, parent, *, sew_tol_mm: float = 1e-3, through_step: bool = False) -> TilingReport:
+    """Check that ``faces`` tile ``parent``: validity, areas, gaps and overlaps.
+
+    Parameters
+    ----------
+    faces : sequence of cadquery.Face or TopoDS_Face
+    parent : cadquery.Face or TopoDS_Face
+    sew_tol_mm : float
+        ``BRepBuilderAPI_Sewing`` tolerance (the checker's 1e-3 mm).
+    through_step : bool
+        Write each face to its own STEP file and read it back first (what the checker sees).
+
+    Returns
+    -------
+    TilingReport
+    """
+    import tempfile
+    from pathlib import Path
+
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+    from OCP.BRepBndLib import BRepBndLib
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_Sewing
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.TopoDS import TopoDS, TopoDS_Compound
+
+    raw = [getattr(f, "wrapped", f) for f in faces]
+    if through_step:
+        with tempfile.TemporaryDirectory() as tmp:
+            raw = [g for i, f in enumerate(raw) for g in _step_round_trip(f, Path(tmp) / f"f{i}.step")]
+    n_valid = sum(bool(BRepCheck_Analyzer(f).IsValid()) for f in raw)
+    areas = [face_area(f) for f in raw]
+    parent_area = face_area(parent)
+    sew = BRepBuilderAPI_Sewing(sew_tol_mm)
+    comp = TopoDS_Compound()
+    bb = BRep_Builder()
+    bb.MakeCompound(comp)
+    for f in raw:
+        sew.Add(f)
+        bb.Add(comp, f)
+    sew.Perform()
+    box = Bnd_Box()
+    BRepBndLib.AddOptimal_s(comp, box, False, False)
+    x0, y0, _, x1, y1, _ = box.Get()
+    interior = 0
+    for i in range(1, sew.NbFreeEdges() + 1):
+        c = BRepAdaptor_Curve(TopoDS.Edge_s(sew.FreeEdge(i)))
+        for t in np.linspace(c.FirstParameter(), c.LastParameter(), 7):
+            q = c.Value(float(t))
+            if min(abs(q.X() - x0), abs(q.X() - x1), abs(q.Y() - y0), abs(q.Y() - y1)) > 1e-2:
+                interior += 1
+                break
+    total = float(sum(areas))
+    return TilingReport(
+        n_faces=len(raw),
+        n_valid=int(n_valid),
+        area_sum_mm2=total,
+        parent_area_mm2=float(parent_area),
+        area_rel_error=abs(total - parent_area) / parent_area,
+        n_free_edges=int(sew.NbFreeEdges()),
+        n_free_interior=int(interior),
+        n_multiple_edges=int(sew.NbMultipleEdges()),
+    )
