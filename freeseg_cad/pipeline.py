@@ -123,6 +123,18 @@ def _curvature_at_points(fit: FitResult) -> Curvature:
     return surface_curvature(fit.surface, fit.uv[:, 0], fit.uv[:, 1])
 
 
+def _stage_reporter(progress, prefix: str):
+    """Adapt ``progress(message)`` to the stages' ``progress(stage, fraction)``: one line a stage."""
+    seen = set()
+
+    def report(stage: str, fraction: float | None = None) -> None:
+        if stage not in seen:
+            seen.add(stage)
+            progress(f"{prefix}: {stage}")
+
+    return report
+
+
 def segment(
     cloud,
     *,
@@ -183,7 +195,7 @@ def segment(
 
     seg = segment_surface(
         res.fit.surface, res.fit.uv, res.kinds, res.curvature.k1,
-        clusters=clusters, boundary=boundary, seed=seed, progress=progress,
+        clusters=clusters, boundary=boundary, seed=seed, progress=_stage_reporter(progress, "segmentation"),
     )
     t["segment"] = time.perf_counter() - t0
     progress(f"{len(seg.regions)} regions ({boundary} boundaries)")
