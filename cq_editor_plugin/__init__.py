@@ -45,7 +45,7 @@ __all__ = [
     "unregister",
 ]
 
-if "cq_editor" in sys.modules:  # inside CQ-editor: survive its module reloading (keep.py)
+if "cq_editor.widgets.debugger" in sys.modules:  # inside CQ-editor: survive its module reloading
     from .keep import install as _install_keeper
 
     _install_keeper()
