@@ -139,6 +139,7 @@ def manifest_dict(res, *, step_paths: dict | None = None) -> dict:
                 "purity": float(r.purity),
                 "min_radius_of_curvature_mm": _num(r.min_radius_of_curvature_mm),
                 "centroid_uv": [float(a) for a in r.centroid_uv],
+                "outline_uv": [np.round(np.asarray(ring, float), 6).tolist() for ring in _rings(seg, i)],
             }
             if plan is not None:
                 entry["cam"] = dict(plan.regions[i].cam)
@@ -165,14 +166,29 @@ def manifest_dict(res, *, step_paths: dict | None = None) -> dict:
         },
         "segmentation": None if seg is None else {
             "boundary": seg.boundary_mode,
-            "sites": int(len(seg.sites_uv)),
+            "purity": float(seg.purity),
+            "merged_regions": int(seg.merged_regions),
+            "sites": [
+                {"uv": [float(a), float(b)], "kind": KINDS[int(k)], "region": seg.regions[int(g)].id}
+                for (a, b), k, g in zip(seg.sites_uv, seg.site_kind, seg.site_region)
+            ],
+            "cluster_centres": [
+                {"uv": [float(a), float(b)], "kind": KINDS[int(k)]}
+                for (a, b), k in zip(seg.cluster_sites_uv, seg.cluster_site_kind)
+            ],
             "clusters": _jsonable(getattr(seg, "cluster_report", None)),
+            "timings_s": _jsonable(seg.timings_s),
         },
         "regions": regions,
         "comparison": None if plan is None or plan.comparison is None else dict(plan.comparison),
         "options": _jsonable(res.options),
         "timings_s": {k: round(float(v), 4) for k, v in res.timings_s.items()},
     }
+
+
+def _rings(seg, i: int) -> list:
+    outer, holes = seg.cells[i]
+    return [outer, *holes]
 
 
 def _surface_area(res) -> float:

@@ -123,14 +123,14 @@ def _curvature_at_points(fit: FitResult) -> Curvature:
     return surface_curvature(fit.surface, fit.uv[:, 0], fit.uv[:, 1])
 
 
-def _stage_reporter(progress, prefix: str):
+def _stage_reporter(progress):
     """Adapt ``progress(message)`` to the stages' ``progress(stage, fraction)``: one line a stage."""
     seen = set()
 
     def report(stage: str, fraction: float | None = None) -> None:
         if stage not in seen:
             seen.add(stage)
-            progress(f"{prefix}: {stage}")
+            progress(stage)
 
     return report
 
@@ -195,7 +195,7 @@ def segment(
 
     seg = segment_surface(
         res.fit.surface, res.fit.uv, res.kinds, res.curvature.k1,
-        clusters=clusters, boundary=boundary, seed=seed, progress=_stage_reporter(progress, "segmentation"),
+        clusters=clusters, boundary=boundary, seed=seed, progress=_stage_reporter(progress),
     )
     t["segment"] = time.perf_counter() - t0
     progress(f"{len(seg.regions)} regions ({boundary} boundaries)")
