@@ -520,34 +520,6 @@ class RefinedSites:
     spacing_mm: float
 
 
-def _thin(points: np.ndarray, spacing: float) -> np.ndarray:
-    """Indices of a subset with no two points closer than ``spacing`` (greedy, in input order)."""
-    if len(points) == 0:
-        return np.zeros(0, np.int64)
-    cell = spacing
-    keys = np.floor(points / cell).astype(np.int64)
-    grid: dict[tuple[int, int], list[int]] = {}
-    kept = []
-    s2 = spacing * spacing
-    for i, (p, (ki, kj)) in enumerate(zip(points, keys.tolist(), strict=True)):
-        ok = True
-        for di in (-1, 0, 1):
-            for dj in (-1, 0, 1):
-                for j in grid.get((ki + di, kj + dj), ()):
-                    d = points[j] - p
-                    if d[0] * d[0] + d[1] * d[1] < s2:
-                        ok = False
-                        break
-                if not ok:
-                    break
-            if not ok:
-                break
-        if ok:
-            kept.append(i)
-            grid.setdefault((ki, kj), []).append(i)
-    return np.asarray(kept, np.int64)
-
-
 def refined_sites(
     uv: np.ndarray,
     kinds: np.ndarray,
@@ -558,6 +530,9 @@ def refined_sites(
     n_kinds: int = 3,
     smooth_cells: float = 1.0,
     interior_factor: float = 3.0,
+    max_spacing_factor: float = 4.0,
+    chord_tol_factor: float = 0.05,
+    chord_normals: bool = True,
 ) -> RefinedSites:
     """Sites whose Voronoi diagram follows the boundaries between kinds.
 
@@ -590,6 +565,11 @@ def refined_sites(
     interior_factor : float
         Spacing of the interior lattice in units of ``spacing_mm`` (its sites only fill; the cells
         of one kind are merged anyway).
+    max_spacing_factor, chord_tol_factor : float
+        The samples are ``spacing_mm`` apart where the boundary bends sharply and up to
+        ``max_spacing_factor`` times that where it is straight: locally
+        ``sqrt(8 R eps)`` for a boundary radius R (:func:`_local_spacing`) and a chord deviation
+        ``eps = chord_tol_factor * spacing_mm``.
 
     Returns
     -------
@@ -658,7 +638,7 @@ def refined_sites(
         ka.append(a)
         kb.append(b)
     spacing = float(spacing_mm)
-    delta = spacing / 4.0
+    s_max = spacing * max(1.0, float(max_spacing_factor))
     if xs:
         X = np.vstack(xs)
         N = np.vstack(ns)
@@ -667,15 +647,20 @@ def refined_sites(
         # deterministic order: along v then u, so the thinning is reproducible
         order = np.lexsort((X[:, 0], X[:, 1]))
         X, N, A, B = X[order], N[order], A[order], B[order]
-        # greedy thinning leaves neighbours between r and 2r apart along a curve: r = 0.7 * spacing
-        # gives a mean spacing close to ``spacing``
-        keep = _thin(X, 0.7 * spacing)
-        Xk, Nk = X[keep], N[keep]
+        local = _local_spacing(X, N, A, B, spacing, s_max, chord_tol_factor * spacing, float(max(hu, hv)))
+        # sharply curved stretches first, so that small features get their samples
+        order = np.argsort(local, kind="stable")
+        keep = order[_thin_variable(X[order], local[order], s_max)]
+        Xk, Nk, sk = X[keep], N[keep], local[keep]
+        if chord_normals:
+            Nk = _chord_normals(Xk, Nk, A[keep], B[keep], sk)
+        delta = (sk / 4.0)[:, None]
         pair_uv = np.vstack([Xk + delta * Nk, Xk - delta * Nk])
         pair_kind = np.concatenate([A[keep], B[keep]])
         n_pairs = len(keep)
     else:
         X = np.zeros((0, 2))
+        local = np.zeros(0)
         pair_uv = np.zeros((0, 2))
         pair_kind = np.zeros(0, np.int64)
         n_pairs = 0
@@ -683,10 +668,119 @@ def refined_sites(
     n_lat = max(1, int(round((u1 - u0) * (v1 - v0) / (s_int * s_int * np.sqrt(3.0) / 2.0))))
     lat = lattice_sites(domain, n_lat)
     if len(X):
-        d, _ = cKDTree(X).query(lat, distance_upper_bound=spacing)
-        lat = lat[~np.isfinite(d)]
+        # interior sites only where no boundary sample is nearer than its own spacing
+        d, j = cKDTree(X).query(lat, distance_upper_bound=s_max)
+        near = np.isfinite(d)
+        lat = lat[~near | (d > local[np.minimum(j, len(X) - 1)])]
     li = np.clip(((lat[:, 0] - u0) / hu).astype(np.int64), 0, ni - 1)
     lj = np.clip(((lat[:, 1] - v0) / hv).astype(np.int64), 0, nj - 1)
     sites = np.vstack([pair_uv, lat])
     kind = np.concatenate([pair_kind, lab[li, lj]]).astype(np.int8)
     return RefinedSites(sites, kind, int(n_pairs), float(max(hu, hv)), spacing)
+
+
+def _chord_normals(X, N, A, B, s) -> np.ndarray:
+    """Normals of the boundary at the kept samples from their neighbours along it.
+
+    For each sample, the nearest kept samples of the same boundary (same pair of kinds) ahead of
+    and behind it along the tangent, within 2.5 local spacings; the normal is perpendicular to the
+    chord between them, oriented like the smoothed-share gradient ``N``. A chord two spacings long
+    averages the position errors of the samples, where the gradient is a raster-scale estimate.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(X) < 2:
+        return N
+    k = min(9, len(X))
+    d, j = cKDTree(X).query(X, k=k, distance_upper_bound=2.5 * s.max())
+    valid = np.isfinite(d) & (d > 0) & (d <= 2.5 * s[:, None])
+    jj = np.where(valid, j, 0)
+    valid &= (A[jj] == A[:, None]) & (B[jj] == B[:, None])
+    T = np.column_stack([-N[:, 1], N[:, 0]])
+    tau = np.einsum("nkd,nd->nk", X[jj] - X[:, None, :], T)
+    big = np.inf
+    ahead = np.where(valid & (tau > 0), d, big)
+    behind = np.where(valid & (tau < 0), d, big)
+    ia, ib = ahead.argmin(axis=1), behind.argmin(axis=1)
+    rows = np.arange(len(X))
+    has_a = np.isfinite(ahead[rows, ia])
+    has_b = np.isfinite(behind[rows, ib])
+    pa = np.where(has_a[:, None], X[jj[rows, ia]], X)
+    pb = np.where(has_b[:, None], X[jj[rows, ib]], X)
+    chord = pa - pb
+    length = np.hypot(chord[:, 0], chord[:, 1])
+    out = N.copy()
+    ok = (has_a | has_b) & (length > 0)
+    n = np.column_stack([chord[:, 1], -chord[:, 0]])[ok] / length[ok, None]
+    # keep the gradient's side, and fall back to it where the chord turns away by over 45 degrees
+    sign = np.sign(np.einsum("nd,nd->n", n, N[ok]))
+    n *= np.where(sign == 0, 1.0, sign)[:, None]
+    agree = np.einsum("nd,nd->n", n, N[ok]) > np.cos(np.pi / 4)
+    idx = np.flatnonzero(ok)[agree]
+    out[idx] = n[agree]
+    return out
+
+
+def _local_spacing(X, N, A, B, s_min, s_max, eps, raster) -> np.ndarray:
+    """Sample spacing along the boundary from its local curvature.
+
+    The curvature at a sample is the median turn of the normal per unit distance to the samples
+    of the same boundary (same pair of kinds, normals within 60 degrees) between 2 and 6 raster
+    cells away; the spacing is ``sqrt(8 eps / curvature)`` (chord deviation ``eps`` on a circle),
+    clipped to ``[s_min, s_max]``.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(X) < 3 or s_max <= s_min:
+        return np.full(len(X), s_min)
+    k = min(24, len(X))
+    rho = max(6.0 * raster, s_min)
+    d, j = cKDTree(X).query(X, k=k, distance_upper_bound=rho)
+    ok = np.isfinite(d) & (d > 2.0 * raster)
+    jj = np.where(ok, j, 0)
+    dots = np.einsum("nkd,nd->nk", N[jj], N)
+    ok &= (A[jj] == A[:, None]) & (B[jj] == B[:, None]) & (dots > 0.5)
+    turn = np.arccos(np.clip(dots, -1.0, 1.0)) / np.where(ok, d, 1.0)
+    turn = np.where(ok, turn, np.nan)
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            kappa = np.nanmedian(turn, axis=1)
+    kappa = np.where(np.isfinite(kappa), kappa, 1.0 / s_min)  # no neighbours: be careful
+    with np.errstate(divide="ignore"):
+        s = np.sqrt(8.0 * eps / np.maximum(kappa, 1e-12))
+    return np.clip(s, s_min, s_max)
+
+
+def _thin_variable(points: np.ndarray, spacing: np.ndarray, s_max: float) -> np.ndarray:
+    """Greedy thinning in input order: keep a point when every kept point is at least
+    ``0.7 * min(own spacing, its spacing)`` away (greedy leaves neighbours between r and 2r apart
+    along a curve, so r = 0.7 s gives a mean spacing near s)."""
+    if len(points) == 0:
+        return np.zeros(0, np.int64)
+    cell = 0.7 * s_max
+    keys = np.floor(points / cell).astype(np.int64).tolist()
+    grid: dict[tuple[int, int], list[int]] = {}
+    kept = []
+    r = 0.7 * spacing
+    for i, (ki, kj) in enumerate(keys):
+        p = points[i]
+        ok = True
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                for q in grid.get((ki + di, kj + dj), ()):
+                    lim = min(r[i], r[q])
+                    dx, dy = points[q, 0] - p[0], points[q, 1] - p[1]
+                    if dx * dx + dy * dy < lim * lim:
+                        ok = False
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        if ok:
+            kept.append(i)
+            grid.setdefault((ki, kj), []).append(i)
+    return np.asarray(kept, np.int64)

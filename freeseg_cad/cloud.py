@@ -183,11 +183,12 @@ def _read_npy(data: bytes, name: str) -> np.ndarray:
         ) from exc
     if a.dtype.names is not None:
         names = [n.lower() for n in a.dtype.names]
-        if a.ndim == 1 and {"x", "y", "z"} <= set(names):
-            try:
-                return np.column_stack([a[a.dtype.names[names.index(c)]].astype(float) for c in "xyz"])
-            except (TypeError, ValueError) as exc:
-                raise InputError(f"{name}: .npy fields x, y, z are not numbers ({exc}); {hint}") from exc
+        if a.ndim == 1 and {"x", "y", "z"} <= set(names) and len(set(names)) == len(names):
+            fields = [a[a.dtype.names[names.index(c)]] for c in "xyz"]
+            if all(f.ndim == 1 and f.dtype.kind in "iuf" for f in fields):
+                return np.column_stack([f.astype(float) for f in fields])
+            kinds = ", ".join(str(a.dtype.fields[a.dtype.names[names.index(c)]][0]) for c in "xyz")
+            raise InputError(f"{name}: .npy fields x, y, z are {kinds}, not real numbers; {hint}")
         raise InputError(f"{name}: .npy holds a record array with fields {a.dtype.names}; {hint}")
     if a.ndim == 2 and a.shape[0] == 3 and a.shape[1] > 3 and a.dtype.kind in "iuf":
         raise InputError(
@@ -424,13 +425,14 @@ def _parse_table(
     a = None
     if not slow:
         try:
+            # pandas' skiprows miscounts blank lines in files with bare-CR line ends: cut the bytes instead
+            body = memoryview(data)[_after_line(data, header_lines):] if header_lines else data
             df = pd.read_csv(
-                io.BytesIO(data),
+                io.BytesIO(body),
                 sep=sep if sep else r"\s+",
                 decimal=decimal,
                 header=None,
                 comment="#",
-                skiprows=header_lines,
                 skip_blank_lines=True,
                 dtype=np.float64,
                 engine="c",
@@ -462,6 +464,14 @@ def _parse_table(
         a, lines = _slow_parse(text, name, sep, decimal, header_lines, offset, min_cols, nrows)
         return a, lines, names
     return a, _LineMap(data, encoding, header_lines, offset), names
+
+
+def _after_line(data: bytes, k: int) -> int:
+    """Byte offset just after the ``k``-th line end (``\\n``, ``\\r\\n`` or ``\\r``)."""
+    for i, m in enumerate(re.finditer(rb"\r\n|\r|\n", data), 1):
+        if i == k:
+            return m.end()
+    return len(data)
 
 
 def _first_lines(data: bytes, encoding: str, k: int = 2) -> list[tuple[int, str]]:

@@ -480,7 +480,8 @@ def cluster_kinds(
         A kind with fewer than ``max(3, min_kind_share * n)`` points gets no cluster (its points
         fall in the cells of the other kinds' sites).
     patch_cells : int
-        Raster resolution of :func:`raster_patches`.
+        Raster resolution of :func:`raster_patches` along the longer side (fewer when the points
+        are sparser: a cell is at least twice the mean point spacing).
     cover_patches : bool
         Add a site for every patch left without one of its kind (module docstring).
 
@@ -505,7 +506,11 @@ def cluster_kinds(
     origin = np.array([u0, v0])
     feats = (uv - origin) / scale
 
-    point_patch, patch_kind, rshape, cell_mm = raster_patches(uv, kinds, domain, cells=patch_cells)
+    # raster cells at least twice the mean point spacing, so a regular grid of points leaves no
+    # empty rows of cells that would cut a patch into stripes
+    spacing = np.sqrt((u1 - u0) * (v1 - v0) / n)
+    cells = int(max(1, min(patch_cells, np.floor(scale / (2.0 * spacing)))))
+    point_patch, patch_kind, rshape, cell_mm = raster_patches(uv, kinds, domain, cells=cells)
     min_points = max(3, int(np.ceil(min_kind_share * n)))
 
     fits: dict[int, dict] = {}

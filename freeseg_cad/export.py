@@ -129,6 +129,7 @@ def manifest_dict(res, *, step_paths: dict | None = None) -> dict:
     plan = res.cam
     regions = []
     if seg is not None:
+        cells = seg.cells  # (outer ring, holes) per region, computed once
         for i, r in enumerate(seg.regions):
             entry = {
                 "id": r.id,
@@ -139,7 +140,7 @@ def manifest_dict(res, *, step_paths: dict | None = None) -> dict:
                 "purity": float(r.purity),
                 "min_radius_of_curvature_mm": _num(r.min_radius_of_curvature_mm),
                 "centroid_uv": [float(a) for a in r.centroid_uv],
-                "outline_uv": [np.round(np.asarray(ring, float), 6).tolist() for ring in _rings(seg, i)],
+                "outline_uv": [np.round(np.asarray(ring, float), 6).tolist() for ring in (cells[i][0], *cells[i][1])],
             }
             if plan is not None:
                 entry["cam"] = dict(plan.regions[i].cam)
@@ -184,11 +185,6 @@ def manifest_dict(res, *, step_paths: dict | None = None) -> dict:
         "options": _jsonable(res.options),
         "timings_s": {k: round(float(v), 4) for k, v in res.timings_s.items()},
     }
-
-
-def _rings(seg, i: int) -> list:
-    outer, holes = seg.cells[i]
-    return [outer, *holes]
 
 
 def _surface_area(res) -> float:

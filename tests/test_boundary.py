@@ -177,7 +177,11 @@ def test_refined_sites_follow_a_circular_boundary():
     r = np.hypot(uv[:, 0] - 40, uv[:, 1] - 5)
     kinds = (r < 12).astype(np.int8)
     rs = refined_sites(uv, kinds, D, spacing_mm=1.5, raster_mm=0.75)
-    assert 0.8 * 75.4 / 1.5 < rs.n_pairs < 1.5 * 75.4 / 1.5  # about one sample per spacing
+    # samples sqrt(8 R eps) apart on a circle of radius R, eps = 0.05 * spacing: 2.7 mm for R 12
+    step = np.sqrt(8 * 12 * 0.05 * 1.5)
+    assert 0.75 * 75.4 / step < rs.n_pairs < 1.4 * 75.4 / step
+    fixed = refined_sites(uv, kinds, D, spacing_mm=1.5, raster_mm=0.75, max_spacing_factor=1)
+    assert 0.75 * 75.4 / 1.5 < fixed.n_pairs < 1.4 * 75.4 / 1.5
     graph = voronoi_graph(rs.sites_uv, D)
     lab = np.zeros(graph.n_sites, int)
     lab[graph.site_cell] = rs.site_kind

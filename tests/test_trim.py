@@ -113,9 +113,10 @@ def test_faces_are_forward_with_upward_normals_and_tight_edges(surf):
         p = surf.evaluate(np.array([c[0]]), np.array([c[1]]))[0]
         assert f.distance(cq.Vertex.makeVertex(*p)) < 1e-6
         assert f.normalAt(cq.Vector(*p)).z > 0
-        # 3D edge curves built at TOL.edge_tol_mm stay that close to the surface
+        # 3D edge curves stay within TOL.edge_tol_mm of the surface, and the edges say so
         for e in f.Edges():
-            assert BRep_Tool.Tolerance_s(e.wrapped) < 1e-6
+            assert BRep_Tool.Tolerance_s(e.wrapped) <= 1e-7 * (1 + 1e-9)
+    assert 0 < tf.max_edge_deviation_mm < 1e-7
 
 
 def test_step_round_trip_keeps_the_tiling(surf):

@@ -47,12 +47,47 @@ class TrimmedFaces:
     areas_mm2 : (r,) float
         Area of every face (``BRepGProp`` precise overload, tol 1e-9), or NaN when not asked for.
     parent_area_mm2 : float
+    max_edge_deviation_mm : float
+        Largest distance between an edge's 3D curve and its curve on the surface.
     """
 
     faces: tuple
     parent: object
     areas_mm2: np.ndarray
     parent_area_mm2: float
+    max_edge_deviation_mm: float = 0.0
+
+
+def _build_curve3d(edge, geom, surface_adaptor, length: float, tol_mm: float) -> float:
+    """Build the edge's 3D curve from its pcurve and return the largest distance between the two
+    (``BRepLib_ValidateEdge``, the measure ``BRepCheck`` applies).
+
+    ``BRepLib.BuildCurves3d`` at the edge tolerance itself returned curves up to 1.5x off it
+    (and then ``BRepCheck`` calls the face invalid); asked for a tenth of it, the worst of ~1000
+    edges on the workpieces stayed under 1e-8 mm at the same cost. Rebuilt at a hundredth when
+    still over.
+    """
+    from OCP.Adaptor3d import Adaptor3d_CurveOnSurface
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepLib import BRepLib, BRepLib_ValidateEdge
+    from OCP.Geom2dAdaptor import Geom2dAdaptor_Curve
+    from OCP.GeomAdaptor import GeomAdaptor_Curve
+    from OCP.TopLoc import TopLoc_Location
+
+    dev = np.inf
+    for target in (0.1 * tol_mm, 0.01 * tol_mm):
+        if not BRepLib.BuildCurves3d_s(edge, target):
+            raise TrimError(f"OpenCascade could not build a 3D edge curve at {target:g} mm")
+        c3 = GeomAdaptor_Curve(BRep_Tool.Curve_s(edge, 0.0, 1.0), 0.0, length)
+        pc = BRep_Tool.CurveOnSurface_s(edge, geom, TopLoc_Location(), 0.0, 1.0)
+        check = BRepLib_ValidateEdge(
+            c3, Adaptor3d_CurveOnSurface(Geom2dAdaptor_Curve(pc, 0.0, length), surface_adaptor), True
+        )
+        check.Process()
+        dev = float(check.GetMaxDistance()) if check.IsDone() else np.inf
+        if dev <= tol_mm:
+            break
+    return dev
 
 
 def build_trimmed_faces(
@@ -62,7 +97,7 @@ def build_trimmed_faces(
     loops: Sequence[Sequence[np.ndarray]],
     *,
     tol_mm: float = TOL.edge_tol_mm,
-    progress: Callable[[str, float], None] | None = None,
+    progress: Callable[[str], None] | None = None,
     areas: bool = True,
 ) -> TrimmedFaces:
     """One trimmed face per region, neighbours sharing edges.
@@ -80,7 +115,8 @@ def build_trimmed_faces(
     tol_mm : float
         Tolerance of vertices and of the 3D edge curves.
     progress : callable, optional
-        ``progress(stage, fraction)`` called now and then.
+        ``progress(message)``, called once when the edges are built (the project's protocol,
+        :mod:`freeseg_cad.progress`).
     areas : bool
         Compute the areas with ``BRepGProp`` (tol 1e-9): a few ms per edge of each face, seconds
         for a refined segmentation; without, ``areas_mm2`` and ``parent_area_mm2`` are NaN.
@@ -95,11 +131,11 @@ def build_trimmed_faces(
         OpenCascade failed to build an edge, a 3D curve or a face, or a face is not valid.
     """
     import cadquery as cq
-    from OCP.BRep import BRep_Builder
+    from OCP.BRep import BRep_Builder, BRep_Tool
     from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakeVertex
     from OCP.BRepCheck import BRepCheck_Analyzer
-    from OCP.BRepLib import BRepLib
     from OCP.Geom2d import Geom2d_Line
+    from OCP.GeomAdaptor import GeomAdaptor_Surface
     from OCP.gp import gp_Dir2d, gp_Pnt, gp_Pnt2d
     from OCP.TopoDS import TopoDS_Face, TopoDS_Wire
 
@@ -117,7 +153,11 @@ def build_trimmed_faces(
         P3 = surface.evaluate(V[:, 0], V[:, 1])
         verts = [BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, p))).Vertex() for p in P3]
         occ_edges = []
-        n_e = len(E)
+        builder = BRep_Builder()
+        geom_ad = GeomAdaptor_Surface(geom)
+        max_dev = 0.0
+        if progress is not None:
+            progress(f"trimming: {len(E)} edges, {len(loops)} faces")
         for k, (a, b) in enumerate(E):
             pa, pb = V[a], V[b]
             d = pb - pa
@@ -129,12 +169,13 @@ def build_trimmed_faces(
             if not me.IsDone():
                 raise TrimError(f"OpenCascade could not make edge {k} (error {me.Error()})")
             edge = me.Edge()
-            if not BRepLib.BuildCurves3d_s(edge, tol_mm):
-                raise TrimError(f"OpenCascade could not build the 3D curve of edge {k} at {tol_mm} mm")
+            dev = _build_curve3d(edge, geom, geom_ad, length, tol_mm)
+            if dev > tol_mm:  # pragma: no cover - not seen with the 10x margin; kept valid anyway
+                builder.UpdateEdge(edge, 1.1 * dev)
+                for vx in (verts[a], verts[b]):
+                    builder.UpdateVertex(vx, max(BRep_Tool.Tolerance_s(vx), 1.1 * dev))
+            max_dev = max(max_dev, dev)
             occ_edges.append(edge)
-            if progress is not None and k % 500 == 0:
-                progress("trim edges", k / max(n_e, 1))
-        builder = BRep_Builder()
         faces = []
         for r, region_loops in enumerate(loops):
             face = TopoDS_Face()
@@ -149,8 +190,6 @@ def build_trimmed_faces(
             if not BRepCheck_Analyzer(face).IsValid():
                 raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck)")
             faces.append(cq.Face(face))
-            if progress is not None and r % 50 == 0:
-                progress("trim faces", r / max(len(loops), 1))
         if areas:
             face_areas = np.array([face_area(f) for f in faces])
             parent_area = face_area(parent)
@@ -160,7 +199,7 @@ def build_trimmed_faces(
         raise
     except Exception as exc:  # OCP raises Standard_Failure subclasses and RuntimeError
         raise TrimError(f"OpenCascade failed while trimming the surface: {exc}") from exc
-    return TrimmedFaces(tuple(faces), cq.Face(parent), face_areas, float(parent_area))
+    return TrimmedFaces(tuple(faces), cq.Face(parent), face_areas, float(parent_area), float(max_dev))
 
 
 @dataclass(frozen=True)
@@ -173,7 +212,7 @@ class TilingReport:
         Faces, and faces ``BRepCheck_Analyzer`` calls valid.
     area_sum_mm2, parent_area_mm2 : float
     area_rel_error : float
-        ``|sum - parent| / parent``.
+        ``|sum - parent| / parent`` (NaN when the areas were not integrated).
     n_free_edges : int
         Free edges after sewing all faces (tolerance ``sew_tol_mm``).
     n_free_interior : int
@@ -193,10 +232,10 @@ class TilingReport:
 
     @property
     def ok(self) -> bool:
-        """Valid faces, areas within 1e-6, no gap, no overlap."""
+        """Valid faces, areas within 1e-6 (where integrated), no gap, no overlap."""
         return (
             self.n_valid == self.n_faces
-            and self.area_rel_error <= 1e-6
+            and (np.isnan(self.area_rel_error) or self.area_rel_error <= 1e-6)
             and self.n_free_interior == 0
             and self.n_multiple_edges == 0
             and self.n_free_edges > 0
@@ -226,7 +265,9 @@ def _step_round_trip(face, path):
     return out
 
 
-def tiling_report(faces, parent, *, sew_tol_mm: float = 1e-3, through_step: bool = False) -> TilingReport:
+def tiling_report(
+    faces, parent, *, sew_tol_mm: float = 1e-3, through_step: bool = False, areas: bool = True
+) -> TilingReport:
     """Check that ``faces`` tile ``parent``: validity, areas, gaps and overlaps.
 
     Parameters
@@ -237,6 +278,9 @@ def tiling_report(faces, parent, *, sew_tol_mm: float = 1e-3, through_step: bool
         ``BRepBuilderAPI_Sewing`` tolerance (the checker's 1e-3 mm).
     through_step : bool
         Write each face to its own STEP file and read it back first (what the checker sees).
+    areas : bool
+        Integrate the areas with ``BRepGProp`` (tol 1e-9; seconds for faces with hundreds of
+        edges). Without, the area fields are NaN and :attr:`TilingReport.ok` does not judge them.
 
     Returns
     -------
@@ -258,8 +302,11 @@ def tiling_report(faces, parent, *, sew_tol_mm: float = 1e-3, through_step: bool
         with tempfile.TemporaryDirectory() as tmp:
             raw = [g for i, f in enumerate(raw) for g in _step_round_trip(f, Path(tmp) / f"f{i}.step")]
     n_valid = sum(bool(BRepCheck_Analyzer(f).IsValid()) for f in raw)
-    areas = [face_area(f) for f in raw]
-    parent_area = face_area(parent)
+    if areas:
+        face_areas = [face_area(f) for f in raw]
+        parent_area = face_area(parent)
+    else:
+        face_areas, parent_area = [float("nan")], float("nan")
     sew = BRepBuilderAPI_Sewing(sew_tol_mm)
     comp = TopoDS_Compound()
     bb = BRep_Builder()
@@ -279,7 +326,7 @@ def tiling_report(faces, parent, *, sew_tol_mm: float = 1e-3, through_step: bool
             if min(abs(q.X() - x0), abs(q.X() - x1), abs(q.Y() - y0), abs(q.Y() - y1)) > 1e-2:
                 interior += 1
                 break
-    total = float(sum(areas))
+    total = float(sum(face_areas))
     return TilingReport(
         n_faces=len(raw),
         n_valid=int(n_valid),
