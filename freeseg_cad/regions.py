@@ -1,0 +1,664 @@
+"""The segmentation stage: clusters -> Voronoi boundaries -> trimmed sub-faces (paper, section 5).
+
+:func:`segment_surface` glues :mod:`freeseg_cad.cluster` (fuzzy c-means per kind),
+:mod:`freeseg_cad.boundary` (the partition of the parameter domain) and
+:mod:`freeseg_cad.occ.trim` (one trimmed face per region on the fitted surface).
+
+Boundary modes
+--------------
+``"paper"``
+    The paper's construction: the Voronoi diagram of all cluster centres, clipped to the domain;
+    every cell is one region of its site's kind. Cells cut straight across the kind boundaries,
+    so a "convex" region holds many concave points (purity ~0.5-0.7 on the four workpieces).
+``"refined"`` (default)
+    Keeps the Voronoi construction but with sites placed in mirrored pairs across the boundaries
+    between kinds (:func:`freeseg_cad.boundary.refined_sites`), plus interior fill sites; the
+    cells of one kind that touch are merged into one region (connected components of the cell
+    adjacency restricted to equal kind), so a region may be non-convex and have holes. Regions
+    holding almost no points (fewer than ``min_region_points`` points or under
+    ``min_region_share`` of the domain) are merged into the neighbour they share the longest
+    boundary with (preferring a neighbour of the same kind); their points then count as impure.
+    Purity ~0.985-0.999 on the four workpieces. The fuzzy c-means clustering still runs and is
+    reported (``cluster_report``, ``cluster_sites_uv``) but does not move the boundaries: merging
+    same-kind cells is what the machining wants (one tool and path set per connected patch of a
+    kind); ``clusters`` therefore changes only the paper mode's regions.
+
+Every region's points are those nearest to one of its sites (the Voronoi property), so
+``point_region == site_region[nearest site]`` and :meth:`Segmentation.locate` answers the same
+for any (u, v).
+
+Areas
+-----
+OpenCascade's precise ``BRepGProp`` integration costs a few ms per edge of a trimmed face (8.5 s
+for the ~1400 edges of a refined segmentation of ``paper``), so the areas are integrated here
+instead (:func:`partition_areas`): Green's theorem turns each region's surface area into a line
+integral over its straight boundary edges, with the inner integral tabulated per knot span. It
+agrees with ``BRepGProp`` at tolerance 1e-9 to about 1e-10 (``tests/test_regions.py``), which is
+what ``check_outdir.py invariants`` compares against, and takes well under a second.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .boundary import Partition, partition, refined_sites, region_components, voronoi_graph
+from .cluster import ClusterSites, cluster_kinds
+from .constants import KINDS
+from .surface import BSplineSurface
+
+__all__ = ["Region", "Segmentation", "segment_surface", "partition_areas", "surface_area"]
+
+BOUNDARY_MODES = ("refined", "paper")
+
+#: Curvatures (1/mm) at or under this count as flat for the minimum radius: radii beyond 1e9 mm
+#: are round-off of a plane (a fitted flat plate gives k1 ~ 1e-15), not concave curvature.
+FLAT_K = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Region:
+    """One machining region: a trimmed face on the fitted surface and what its points say.
+
+    Attributes
+    ----------
+    id : str
+        ``"R01"``, ``"R02"``, ... in order of kind (convex, concave, saddle), then of the centroid's
+        v, then u.
+    kind : str
+        ``"convex"`` (incl. planar), ``"concave"`` or ``"saddle"``.
+    face : cadquery.Face
+        Trimmed on the same ``Geom_BSplineSurface`` as every other region.
+    area_mm2 : float
+        Surface area of the face.
+    points : int
+        Input points inside the region.
+    purity : float
+        Share of the region's points whose own kind is the region's kind; 1.0 for a region with
+        no points (nothing contradicts its kind; ``points == 0`` tells the case apart).
+    min_radius_of_curvature_mm : float or None
+        ``1 / max k1`` over all its points where some ``k1 > FLAT_K`` (concave curvature: the
+        largest ball that does not gouge there), whatever their kind; ``None`` where no point
+        curves concavely.
+    site_indices : (s,) int
+        Indices into :attr:`Segmentation.sites_uv` of the sites whose cells form the region.
+    centroid_uv : (2,) float
+        Area centroid in the parameter domain, mm.
+    """
+
+    id: str
+    kind: str
+    face: object
+    area_mm2: float
+    points: int
+    purity: float
+    min_radius_of_curvature_mm: float | None
+    site_indices: np.ndarray
+    centroid_uv: np.ndarray
+
+    @property
+    def kind_code(self) -> int:
+        return KINDS.index(self.kind)
+
+
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """The result of :func:`segment_surface`.
+
+    Attributes
+    ----------
+    regions : tuple of Region
+    sites_uv : (m, 2) float
+        All Voronoi sites, mm.
+    site_kind : (m,) int8
+        Kind code of each site (equal to its region's kind).
+    site_region : (m,) int
+        Region index of each site.
+    point_region : (n,) int
+        Region index of each input point (``site_region`` of its nearest site).
+    cluster_report : tuple of dict
+        Per kind present, JSON-ready: ``kind``, ``points``, ``samples`` (clustered sub-sample),
+        ``patches`` (separate patches on the raster), ``clusters``, ``validity_index``
+        (``"xie-beni"``), ``validity`` (``{c: XB}`` for every count tried; empty when the count
+        was given), ``iterations``, ``converged``, ``fpc``, ``centres_uv``, ``added_sites`` (sites
+        added for patches without one).
+    cluster_fits : tuple of freeseg_cad.cluster.KindClusters
+        The same with the arrays: centres, memberships ``(samples, c)`` and sample indices.
+    cluster_sites_uv : (c, 2) float
+        The fuzzy c-means centres (plus patch sites) of all kinds, mm; the sites themselves in the
+        paper mode.
+    cluster_site_kind : (c,) int8
+    boundary_mode : str
+        ``"refined"`` or ``"paper"``.
+    parent_face : cadquery.Face
+        The whole untrimmed surface.
+    parent_area_mm2 : float
+    partition : freeseg_cad.boundary.Partition
+        Vertices, edges and loops of the regions in uv.
+    purity : float
+        Point-weighted purity over all regions (share of all points whose region has their kind).
+    merged_regions : int
+        Tiny regions merged into a neighbour (refined mode).
+    timings_s : dict
+        Seconds per stage: ``cluster``, ``sites``, ``boundary``, ``locate``, ``trim``, ``areas``.
+    """
+
+    regions: tuple
+    sites_uv: np.ndarray
+    site_kind: np.ndarray
+    site_region: np.ndarray
+    point_region: np.ndarray
+    cluster_report: tuple
+    cluster_fits: tuple
+    cluster_sites_uv: np.ndarray
+    cluster_site_kind: np.ndarray
+    boundary_mode: str
+    parent_face: object
+    parent_area_mm2: float
+    partition: Partition
+    purity: float
+    merged_regions: int
+    timings_s: dict = field(default_factory=dict)
+    _tree: object = field(default=None, repr=False)
+
+    @property
+    def cells(self) -> tuple:
+        """Per region, ``(outer, holes)``: the outer ring (k, 2) and a tuple of hole rings, in uv."""
+        out = []
+        for r in range(len(self.regions)):
+            rings = self.partition.rings(r)
+            out.append((rings[0], tuple(rings[1:])))
+        return tuple(out)
+
+    @property
+    def memberships(self) -> dict:
+        """Per kind: ``(sample_index (s,), memberships (s, c))`` of the fuzzy c-means fit."""
+        return {kc.kind: (kc.sample_index, kc.memberships) for kc in self.cluster_fits}
+
+    def locate(self, xy) -> np.ndarray:
+        """Region index of arbitrary parameter points (the region of the nearest site).
+
+        Parameters
+        ----------
+        xy : (k, 2) float
+            (u, v) = (x, y), mm.
+
+        Returns
+        -------
+        (k,) int
+        """
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        tree = self._tree
+        if tree is None:
+            from scipy.spatial import cKDTree
+
+            tree = cKDTree(self.sites_uv)
+        _, near = tree.query(xy, workers=-1)
+        return self.site_region[near]
+
+
+# -- areas ----------------------------------------------------------------------------------------
+
+
+def _fejer1(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Chebyshev points of the first kind on [-1, 1] and Fejér's first-rule weights."""
+    k = np.arange(n)
+    theta = (2 * k + 1) * np.pi / (2 * n)
+    x = np.cos(theta)
+    j = np.arange(1, n // 2 + 1)
+    w = 2.0 / n * (1 - 2 * (np.cos(2 * np.outer(theta, j)) / (4 * j * j - 1)).sum(axis=1))
+    return x, w
+
+
+def _area_density(surface: BSplineSurface, d: dict) -> np.ndarray:
+    """``|S_u x S_v|`` from a dict of derivatives (any leading shape)."""
+    a, b = d["Su"], d["Sv"]
+    nx = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    ny = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    nz = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return np.sqrt(nx * nx + ny * ny + nz * nz)
+
+
+def _grid_first_derivatives(surface: BSplineSurface, u: np.ndarray, v: np.ndarray) -> dict:
+    """``Su`` and ``Sv`` on the grid ``u x v`` (two dense products each, no ``S``)."""
+    from .surface import basis_matrix
+
+    bu0 = basis_matrix(surface.knots_u, surface.degree_u, u, 0)
+    bu1 = basis_matrix(surface.knots_u, surface.degree_u, u, 1)
+    bv0 = basis_matrix(surface.knots_v, surface.degree_v, v, 0)
+    bv1 = basis_matrix(surface.knots_v, surface.degree_v, v, 1)
+    P = surface.poles
+    return {
+        "Su": np.einsum("ia,abk,jb->ijk", bu1, P, bv0, optimize=True),
+        "Sv": np.einsum("ia,abk,jb->ijk", bu0, P, bv1, optimize=True),
+    }
+
+
+def _breakpoints(knots, degree) -> np.ndarray:
+    t = np.asarray(knots, float)
+    return np.unique(t[degree : len(t) - degree])
+
+
+def _column_table(surface: BSplineSurface, bu, bv, qu: int, qv: int, chunk: int = 200_000):
+    """``C[i, j, k]`` = integral of the area density from u0 to ``bu[i]`` at v = the k-th
+    Chebyshev node of v-span j; also the whole-domain area by a tensor rule."""
+    xg, wg = np.polynomial.legendre.leggauss(qu)
+    xc, wc = _fejer1(qv)
+    hu = np.diff(bu)
+    U = (bu[:-1, None] + (xg[None, :] + 1) * 0.5 * hu[:, None]).ravel()
+    WU = (wg[None, :] * 0.5 * hu[:, None]).ravel()
+    hv = np.diff(bv)
+    nsu, nsv = len(hu), len(hv)
+    C = np.zeros((nsu + 1, nsv, qv))
+    total = 0.0
+    per = max(1, chunk // max(len(U) * qv, 1))
+    for j0 in range(0, nsv, per):
+        j1 = min(nsv, j0 + per)
+        V = (bv[j0:j1, None] + (xc[None, :] + 1) * 0.5 * hv[j0:j1, None]).ravel()
+        g = _area_density(surface, _grid_first_derivatives(surface, U, V))  # (len(U), len(V))
+        span = (g * WU[:, None]).reshape(nsu, qu, -1).sum(axis=1)  # (nsu, len(V))
+        cum = np.vstack([np.zeros((1, span.shape[1])), np.cumsum(span, axis=0)])
+        C[:, j0:j1, :] = cum.reshape(nsu + 1, j1 - j0, qv)
+        WV = (wc[None, :] * 0.5 * hv[j0:j1, None]).ravel()
+        total += float(cum[-1] @ WV)
+    return C, xc, total
+
+
+def _bary_weights(xc: np.ndarray) -> np.ndarray:
+    # barycentric weights of Chebyshev points of the first kind
+    k = np.arange(len(xc))
+    theta = (2 * k + 1) * np.pi / (2 * len(xc))
+    return (-1.0) ** k * np.sin(theta)
+
+
+def partition_areas(
+    surface: BSplineSurface, part: Partition, *, qu: int = 8, qv: int = 12, qe: int = 8, qp: int = 8
+) -> tuple[np.ndarray, float]:
+    """Surface area of every region of a partition, and of the whole domain.
+
+    Green's theorem: with ``G(u, v) = int_{u0}^{u} |S_u x S_v|(s, v) ds``, a region's area is
+    ``sum over its boundary of int G dv``. Each straight edge is split where it crosses a knot line
+    and integrated by ``qe``-point Gauss-Legendre; ``G`` is the tabulated integral up to the knot
+    left of the point (``qu``-point Gauss per u-span, interpolated in v from ``qv`` Chebyshev nodes
+    per v-span) plus a ``qp``-point Gauss integral over the rest. The domain's area comes from a
+    tensor rule on the same table, independently of the edges.
+
+    Parameters
+    ----------
+    surface : BSplineSurface
+    part : Partition
+
+    Returns
+    -------
+    areas : (r,) float
+        mm².
+    total : float
+        Area of the whole domain, mm².
+    """
+    from threadpoolctl import threadpool_limits
+
+    bu = _breakpoints(surface.knots_u, surface.degree_u)
+    bv = _breakpoints(surface.knots_v, surface.degree_v)
+    with threadpool_limits(limits=1):  # 3x faster than threaded BLAS on a shared 2-core machine
+        C, xc, total = _column_table(surface, bu, bv, qu, qv)
+    bw = _bary_weights(xc)
+    V, E = part.vertices, part.edges
+    P, Q = V[E[:, 0]], V[E[:, 1]]
+    D = Q - P
+    xe, we = np.polynomial.legendre.leggauss(qe)
+    # split every edge with dv != 0 at the knot lines it crosses
+    t0s, t1s, owner = [], [], []
+    for e in np.flatnonzero(np.abs(D[:, 1]) > 0):
+        ts = [0.0, 1.0]
+        for b, p, d in ((bu, P[e, 0], D[e, 0]), (bv, P[e, 1], D[e, 1])):
+            if d != 0:
+                lo, hi = sorted((p, p + d))
+                inner = b[(b > lo) & (b < hi)]
+                ts.extend(((inner - p) / d).tolist())
+        ts = np.unique(np.clip(ts, 0.0, 1.0))
+        t0s.append(ts[:-1])
+        t1s.append(ts[1:])
+        owner.append(np.full(len(ts) - 1, e))
+    edge_int = np.zeros(len(E))
+    if owner:
+        t0, t1, own = np.concatenate(t0s), np.concatenate(t1s), np.concatenate(owner)
+        tm = 0.5 * (t0 + t1)
+        um, vm = P[own, 0] + tm * D[own, 0], P[own, 1] + tm * D[own, 1]
+        ci = np.clip(np.searchsorted(bu, um, side="right") - 1, 0, len(bu) - 2)
+        cj = np.clip(np.searchsorted(bv, vm, side="right") - 1, 0, len(bv) - 2)
+        # quadrature nodes along the pieces
+        t = t0[:, None] + (xe[None, :] + 1) * 0.5 * (t1 - t0)[:, None]  # (np, qe)
+        w = we[None, :] * 0.5 * (t1 - t0)[:, None]
+        u = P[own, 0][:, None] + t * D[own, 0][:, None]
+        v = P[own, 1][:, None] + t * D[own, 1][:, None]
+        # tabulated part: C[ci, cj, :] interpolated at v (barycentric, Chebyshev-1 nodes)
+        lo, hi = bv[cj], bv[cj + 1]
+        x = (2 * v - (lo + hi)[:, None]) / (hi - lo)[:, None]  # (np, qe) in [-1, 1]
+        diff = x[..., None] - xc[None, None, :]
+        exact = np.abs(diff) < 1e-14
+        diff = np.where(exact, 1.0, diff)
+        wts = bw[None, None, :] / diff
+        wts = np.where(exact.any(axis=-1, keepdims=True), exact.astype(float), wts)
+        vals = C[ci, cj, :]  # (np, qv)
+        G = (wts * vals[:, None, :]).sum(axis=-1) / wts.sum(axis=-1)
+        # the rest: from bu[ci] to u by Gauss
+        xp, wp = np.polynomial.legendre.leggauss(qp)
+        a = bu[ci][:, None]
+        s = a[..., None] + (xp[None, None, :] + 1) * 0.5 * (u - a)[..., None]  # (np, qe, qp)
+        vv = np.broadcast_to(v[..., None], s.shape)
+        d = surface.derivatives(s.ravel(), vv.ravel(), 1)
+        g = _area_density(surface, d).reshape(s.shape)
+        G = G + (g * wp[None, None, :]).sum(axis=-1) * 0.5 * (u - a)
+        piece = (G * w).sum(axis=1) * D[own, 1]
+        edge_int = np.bincount(own, piece, minlength=len(E))
+    areas = np.empty(part.n_regions)
+    for r, loops in enumerate(part.loops):
+        acc = 0.0
+        for loop in loops:
+            loop = np.asarray(loop)
+            fwd = loop >= 0
+            acc += edge_int[loop[fwd]].sum() - edge_int[~loop[~fwd]].sum()
+        areas[r] = acc
+    return areas, total
+
+
+def surface_area(surface: BSplineSurface, *, qu: int = 8, qv: int = 12) -> float:
+    """Area of the whole surface over its domain, mm² (tensor Gauss / Fejér rule per knot cell)."""
+    from threadpoolctl import threadpool_limits
+
+    bu = _breakpoints(surface.knots_u, surface.degree_u)
+    bv = _breakpoints(surface.knots_v, surface.degree_v)
+    with threadpool_limits(limits=1):
+        return _column_table(surface, bu, bv, qu, qv)[2]
+
+
+# -- the stage ------------------------------------------------------------------------------------
+
+
+def _cluster_summary(kc) -> dict:
+    return {
+        "kind": kc.kind,
+        "points": int(kc.n_points),
+        "samples": int(kc.n_samples),
+        "patches": int(kc.n_patches),
+        "clusters": int(kc.clusters),
+        "validity_index": "xie-beni",
+        "validity": {int(c): float(v) for c, v in kc.validity.items()},
+        "iterations": int(kc.iterations),
+        "converged": bool(kc.converged),
+        "fpc": float(kc.fpc),
+        "centres_uv": kc.centres_uv.tolist(),
+        "added_sites": int(len(kc.added_uv)),
+    }
+
+
+def _check_inputs(surface, uv, kinds, k1):
+    from .errors import InputError
+
+    if not isinstance(surface, BSplineSurface):
+        raise TypeError(f"surface must be a BSplineSurface, got {type(surface).__name__}")
+    uv = np.asarray(uv, float)
+    kinds = np.asarray(kinds)
+    k1 = np.asarray(k1, float)
+    n = len(uv)
+    if uv.ndim != 2 or uv.shape[1] != 2 or kinds.shape != (n,) or k1.shape != (n,):
+        raise ValueError(f"uv must be (n, 2), kinds and k1 (n,): got {uv.shape}, {kinds.shape}, {k1.shape}")
+    if n == 0:
+        raise InputError("segmentation: no points to segment; give a cloud with points")
+    if not (np.isfinite(uv).all() and np.isfinite(k1).all()):
+        raise ValueError("uv and k1 must be finite")
+    if not np.isin(kinds, np.arange(len(KINDS))).all():
+        raise ValueError(f"kinds must be codes 0..{len(KINDS) - 1}")
+    u0, u1, v0, v1 = surface.domain
+    size = max(u1 - u0, v1 - v0)
+    slack = 1e-6 * size
+    if (
+        (uv[:, 0] < u0 - slack).any()
+        or (uv[:, 0] > u1 + slack).any()
+        or (uv[:, 1] < v0 - slack).any()
+        or (uv[:, 1] > v1 + slack).any()
+    ):
+        raise ValueError("uv lies outside the surface's domain")
+    return uv, kinds.astype(np.int8), k1
+
+
+def _absorb_tiny(graph, comp, comp_kind, point_site, *, min_points, min_area):
+    """Merge components with fewer than ``min_points`` points or a uv area under ``min_area`` into
+    the neighbour with the longest shared boundary (a same-kind neighbour first), smallest first."""
+    comp = comp.copy()
+    cell_area = graph.cell_areas()
+    pts_per_site = np.bincount(point_site, minlength=graph.n_sites)
+    ridges = graph.adjacency()
+    rlen = graph.ridge_lengths()[graph.ridge_sites[:, 1] >= 0]
+    kind = dict(enumerate(comp_kind.tolist()))
+    merged = 0
+    while True:
+        labels, comp = np.unique(comp, return_inverse=True)
+        ncomp = len(labels)
+        kinds_now = np.array([kind[int(lab)] for lab in labels])
+        if ncomp <= 1:
+            return comp, kinds_now, merged
+        area = np.bincount(comp, cell_area, minlength=ncomp)
+        pts = np.bincount(comp, pts_per_site, minlength=ncomp)
+        tiny = np.flatnonzero((pts < min_points) | (area < min_area))
+        if len(tiny) == 0:
+            return comp, kinds_now, merged
+        a, b = comp[ridges[:, 0]], comp[ridges[:, 1]]
+        cross = a != b
+        a, b, ln = a[cross], b[cross], rlen[cross]
+        # handle the smallest tiny component; then recompute (merges change the neighbours)
+        order = tiny[np.lexsort((tiny, area[tiny]))]
+        done = set()
+        for c in order.tolist():
+            if c in done:
+                continue
+            sel_a, sel_b = a == c, b == c
+            nb = np.concatenate([b[sel_a], a[sel_b]])
+            if len(nb) == 0:
+                continue
+            nl = np.concatenate([ln[sel_a], ln[sel_b]])
+            if done.intersection(nb.tolist()):
+                continue
+            shared = np.bincount(nb, nl, minlength=ncomp)
+            cand = np.flatnonzero(shared > 0)
+            same = cand[kinds_now[cand] == kinds_now[c]]
+            pool = same if len(same) else cand
+            target = int(pool[np.argmax(shared[pool])])
+            comp[comp == c] = target
+            done.update((c, target))
+            merged += 1
+        kind = {i: int(kinds_now[i]) for i in range(ncomp)}
+
+
+def segment_surface(
+    surface: BSplineSurface,
+    uv,
+    kinds,
+    k1,
+    *,
+    clusters: str | int = "auto",
+    boundary: str = "refined",
+    seed: int = 0,
+    max_samples: int = 20000,
+    progress: Callable[[str], None] | None = None,
+    spacing_mm: float | None = None,
+    min_region_points: int = 8,
+    min_region_share: float = 2.5e-4,
+) -> Segmentation:
+    """Segment the fitted surface into regions of one kind each, as trimmed faces.
+
+    Parameters
+    ----------
+    surface : BSplineSurface
+        The fitted graph surface (u = x, v = y, mm).
+    uv : (n, 2) float
+        Parameters of the input points, inside ``surface.domain``.
+    kinds : (n,) int
+        Kind codes (0 convex incl. planar, 1 concave, 2 saddle).
+    k1 : (n,) float
+        Larger principal curvature, 1/mm (positive = concave).
+    clusters : "auto" or int
+        Fuzzy c-means clusters per kind (:func:`freeseg_cad.cluster.cluster_kinds`).
+    boundary : "refined" or "paper"
+        See the module docstring.
+    seed : int
+        Seeds the sub-sampling and the FCM initialisation: equal seeds, equal results.
+    max_samples : int
+        Most points clustered per kind.
+    progress : callable, optional
+        ``progress(message)`` at the start of each stage (the project's protocol,
+        :mod:`freeseg_cad.progress`).
+    spacing_mm : float, optional
+        Refined mode: spacing of the boundary samples (default: the longer domain side / 100, at
+        least twice the raster cell, which is ~1.5 point spacings).
+    min_region_points, min_region_share : int, float
+        Refined mode: regions with fewer points or a smaller share of the domain's (u, v) area are
+        merged into a neighbour.
+
+    Returns
+    -------
+    Segmentation
+
+    Raises
+    ------
+    InputError
+        No points.
+    TrimError
+        OpenCascade could not build valid faces.
+    ValueError
+        Bad shapes, codes, options, or points outside the domain.
+    """
+    from scipy.spatial import cKDTree
+
+    from .occ.trim import build_trimmed_faces
+
+    if boundary not in BOUNDARY_MODES:
+        raise ValueError(f"boundary must be one of {BOUNDARY_MODES}, got {boundary!r}")
+    uv, kinds, k1 = _check_inputs(surface, uv, kinds, k1)
+    n = len(uv)
+    domain = surface.domain
+    u0, u1, v0, v1 = domain
+    size = max(u1 - u0, v1 - v0)
+    timings: dict[str, float] = {}
+    say = progress or (lambda message: None)
+
+    t = time.perf_counter()
+    say("segmentation: fuzzy c-means per kind")
+    cs: ClusterSites = cluster_kinds(
+        uv,
+        kinds,
+        domain,
+        clusters=clusters,
+        seed=seed,
+        max_samples=max_samples,
+        cover_patches=boundary == "paper",
+    )
+    timings["cluster"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    say(f"segmentation: {boundary} Voronoi boundaries")
+    if boundary == "paper":
+        sites, site_kind_in = cs.sites_uv, cs.site_kind
+    else:
+        raster = max(1.5 * np.sqrt((u1 - u0) * (v1 - v0) / n), size / 1000.0)
+        spacing = spacing_mm if spacing_mm is not None else max(size / 100.0, 2.0 * raster)
+        rs = refined_sites(uv, kinds, domain, spacing_mm=spacing, raster_mm=raster)
+        sites, site_kind_in = rs.sites_uv, rs.site_kind
+    timings["sites"] = time.perf_counter() - t
+    t = time.perf_counter()
+    graph = voronoi_graph(sites, domain)
+    m = graph.n_sites
+    skind = np.zeros(m, np.int64)
+    skind[graph.site_cell] = site_kind_in  # duplicates: the last one's kind (they coincide)
+    tree = cKDTree(graph.sites_uv)
+    _, point_site = tree.query(uv, workers=-1)
+    timings["locate"] = time.perf_counter() - t
+    t = time.perf_counter()
+    merged = 0
+    if boundary == "paper":
+        comp = np.arange(m)
+        comp_kind = skind.copy()
+    else:
+        comp = region_components(m, graph.adjacency(), skind)
+        comp_kind = np.zeros(comp.max() + 1, np.int64)
+        comp_kind[comp] = skind
+        comp, comp_kind, merged = _absorb_tiny(
+            graph,
+            comp,
+            comp_kind,
+            point_site,
+            min_points=min_region_points,
+            min_area=min_region_share * (u1 - u0) * (v1 - v0),
+        )
+    part0 = partition(graph, comp)
+    # stable region order: kind, then centroid v, then u
+    cen = part0.centroids()
+    order = np.lexsort((np.round(cen[:, 0], 9), np.round(cen[:, 1], 9), comp_kind))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    site_region = rank[comp]
+    region_kind = comp_kind[order]
+    part = Partition(
+        domain=part0.domain,
+        vertices=part0.vertices,
+        edges=part0.edges,
+        edge_regions=np.where(part0.edge_regions >= 0, rank[np.maximum(part0.edge_regions, 0)], -1),
+        loops=tuple(part0.loops[i] for i in order),
+    )
+    cen = cen[order]
+    timings["boundary"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    say(f"segmentation: trimming {part.n_regions} sub-faces")
+    tf = build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False)
+    timings["trim"] = time.perf_counter() - t
+    t = time.perf_counter()
+    areas, total = partition_areas(surface, part)
+    timings["areas"] = time.perf_counter() - t
+
+    n_reg = part.n_regions
+    point_region = site_region[point_site]
+    counts = np.bincount(point_region, minlength=n_reg)
+    good = np.bincount(point_region, (kinds == region_kind[point_region]).astype(float), minlength=n_reg)
+    kpos = np.where(k1 > FLAT_K, k1, 0.0)
+    kmax = np.zeros(n_reg)
+    np.maximum.at(kmax, point_region, kpos)
+    width = max(2, len(str(n_reg)))
+    regions = []
+    site_ids = np.arange(m)
+    for r in range(n_reg):
+        regions.append(
+            Region(
+                id=f"R{r + 1:0{width}d}",
+                kind=KINDS[int(region_kind[r])],
+                face=tf.faces[r],
+                area_mm2=float(areas[r]),
+                points=int(counts[r]),
+                purity=float(good[r] / counts[r]) if counts[r] else 1.0,
+                min_radius_of_curvature_mm=float(1.0 / kmax[r]) if kmax[r] > 0 else None,
+                site_indices=site_ids[site_region == r],
+                centroid_uv=cen[r],
+            )
+        )
+    return Segmentation(
+        regions=tuple(regions),
+        sites_uv=graph.sites_uv,
+        site_kind=region_kind[site_region].astype(np.int8),
+        site_region=site_region,
+        point_region=point_region,
+        cluster_report=tuple(_cluster_summary(kc) for kc in cs.report),
+        cluster_fits=cs.report,
+        cluster_sites_uv=cs.sites_uv,
+        cluster_site_kind=cs.site_kind,
+        boundary_mode=boundary,
+        parent_face=tf.parent,
+        parent_area_mm2=float(total),
+        partition=part,
+        purity=float(good.sum() / n),
+        merged_regions=int(merged),
+        timings_s=timings,
+        _tree=tree,
+    )
