@@ -547,6 +547,15 @@ def plan_cam(
     X, Y = np.meshgrid(an.xs, an.ys, indexing="ij")
     say(f"cam: analysis grid {an.labels.shape[0]} x {an.labels.shape[1]} at {pitch:.3f} mm")
 
+    for r in regions:
+        if not gouge_free_tools(lib, r.min_radius_of_curvature_mm):
+            f = lib.gouge_safety_factor
+            raise CamError(
+                f"region {r.id}: min concave radius {r.min_radius_of_curvature_mm:.4g} mm allows a ball "
+                f"radius of at most {f * r.min_radius_of_curvature_mm:.4g} mm (safety factor {f:g}); "
+                f"the smallest tool of {lib.path} is {lib.tools[0].id} (D{lib.tools[0].diameter_mm:g}): "
+                "add a smaller ball"
+            )
     whole_tool = whole_surface_tool(lib, regions)
     feeds = {t.id: feed_mm_min(t, spindle_rpm(t, mach), mach) for t in lib.tools}
 
@@ -585,14 +594,6 @@ def plan_cam(
     chosen: list[_Choice] = []
     for i, r in enumerate(regions):
         cands = gouge_free_tools(lib, r.min_radius_of_curvature_mm)
-        if not cands:
-            f = lib.gouge_safety_factor
-            raise CamError(
-                f"region {r.id}: min concave radius {r.min_radius_of_curvature_mm:.4g} mm allows a ball "
-                f"radius of at most {f * r.min_radius_of_curvature_mm:.4g} mm (safety factor {f:g}); "
-                f"the smallest tool of {lib.path} is {lib.tools[0].id} (D{lib.tools[0].diameter_mm:g}): "
-                "add a smaller ball"
-            )
         sel = an.labels == i
         if counts[i] == 0:
             # too small for the analysis grid: the whole-surface tool and the surface's step-over

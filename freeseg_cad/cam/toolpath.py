@@ -461,19 +461,23 @@ def raster_segments(
     re_ = ~last[ends]
     if re_.any():
         a1[re_] = refine(ends[re_], ends[re_] + 1, c[re_])
-    # the ends as written (rounded to DECIMALS) must stay inside: step in by a few rounding units,
-    # and fall back to the inside sample where that still lands outside
-    nudge = 20 * 10.0**-DECIMALS
-    a0 = np.minimum(a0 + np.where(rs, nudge, 0.0), a[starts])
-    a1 = np.maximum(a1 - np.where(re_, nudge, 0.0), a[ends])
-    p0 = np.round(unrotate(np.column_stack([a0, c]), angle_deg), DECIMALS)
-    p1 = np.round(unrotate(np.column_stack([a1, c]), angle_deg), DECIMALS)
-    for p, idx in ((p0, starts), (p1, ends)):
-        bad = ~np.asarray(inside(p), bool)
-        if bad.any():
-            p[bad] = np.round(
-                unrotate(np.column_stack([a[idx[bad]], c[np.flatnonzero(bad)]]), angle_deg), DECIMALS
-            )
+    # the ends as written (rounded to DECIMALS) must stay inside: where rounding puts one outside,
+    # step it in by 20 rounding units, then 4x more at a time (never past the segment's middle)
+    mid_a = 0.5 * (a0 + a1)
+    out = []
+    for a_end, sign in ((a0, 1.0), (a1, -1.0)):
+        p = np.round(unrotate(np.column_stack([a_end, c]), angle_deg), DECIMALS)
+        nudge = np.full(len(a_end), 5 * 10.0**-DECIMALS)
+        for _ in range(8):
+            bad = ~np.asarray(inside(p), bool)
+            if not bad.any():
+                break
+            nudge[bad] *= 4
+            a_try = a_end + sign * nudge
+            a_try = np.minimum(a_try, mid_a) if sign > 0 else np.maximum(a_try, mid_a)
+            p[bad] = np.round(unrotate(np.column_stack([a_try[bad], c[bad]]), angle_deg), DECIMALS)
+        out.append(p)
+    p0, p1 = out
     keep = np.linalg.norm(p1 - p0, axis=1) >= min_length_mm
     return Segments(p0[keep], p1[keep], kidx[pid[starts]][keep], angle_deg, s)
 
