@@ -684,9 +684,10 @@ def _html(m: dict, d: _Data, plots: list[tuple[str, str, str]]) -> str:
         kpi.append((f"{m['surface_area_mm2']:.1f} mm²", "surface area"))
     if isinstance(fit.get("rms_deviation_mm"), (int, float)):
         kpi.append((f"{fit['rms_deviation_mm'] * 1e3:.2f} µm", "rms deviation of the fit"))
-    if comp and isinstance(comp.get("time_reduction"), (int, float)):
-        kpi.append((f"{comp['time_reduction']:.1%}", "finishing time saved"))
-        kpi.append((f"{comp.get('path_reduction', float('nan')):.1%}", "tool path saved"))
+    for key, what in (("time_reduction", "finishing time"), ("path_reduction", "tool path")):
+        red = (comp or {}).get(key)
+        if isinstance(red, (int, float)):  # a negative reduction is an increase: say so
+            kpi.append((f"{abs(red):.1%}", f"{what} {'saved' if red >= 0 else 'added'} by segmenting"))
     parts = [
         "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',

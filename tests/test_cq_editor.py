@@ -114,25 +114,28 @@ if __name__ == "__main__" and sys.argv[1:2] == ["--drive"]:
 # the tests
 # ------------------------------------------------------------------------------------------------
 pytestmark = pytest.mark.editor
-pytest.importorskip("PyQt5.QtWidgets", reason="the editor extra (PyQt5) is not installed")
-pytest.importorskip("cq_editor", reason="the editor extra (cq-editor 0.7) is not installed")
+# ImportError too, not only a missing module: PyQt5 without its system libraries counts as absent
+for _mod in ("PyQt5.QtWidgets", "cq_editor"):
+    pytest.importorskip(_mod, reason=f"the editor extra ({_mod}) is not importable", exc_type=ImportError)
 
 from freeseg_cad.occ.step import KIND_COLOURS, SOLID_COLOUR  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def session_env(tmp_path_factory):
+    """HOME, the XDG folders and TMPDIR in a temporary folder; offscreen Qt; no display."""
     home = tmp_path_factory.mktemp("home")
-    env = dict(os.environ)
-    env.update({"HOME": str(home), "XDG_CONFIG_HOME": str(home / ".config"),
-                "XDG_CACHE_HOME": str(home / ".cache"), "XDG_DATA_HOME": str(home / ".local" / "share"),
-                "XDG_RUNTIME_DIR": str(home / "run"),
-                "QT_QPA_PLATFORM": "offscreen", "TMPDIR": str(tmp_path_factory.mktemp("tmp")),
-                "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"})
-    env.pop("DISPLAY", None)
-    env.pop("WAYLAND_DISPLAY", None)
     (home / "run").mkdir(mode=0o700)
-    return env, home
+    with pytest.MonkeyPatch.context() as mp:
+        for key, value in {"HOME": home, "XDG_CONFIG_HOME": home / ".config",
+                           "XDG_CACHE_HOME": home / ".cache", "XDG_DATA_HOME": home / ".local" / "share",
+                           "XDG_RUNTIME_DIR": home / "run", "TMPDIR": tmp_path_factory.mktemp("tmp"),
+                           "QT_QPA_PLATFORM": "offscreen", "OMP_NUM_THREADS": 1,
+                           "OPENBLAS_NUM_THREADS": 1}.items():
+            mp.setenv(key, str(value))
+        mp.delenv("DISPLAY", raising=False)
+        mp.delenv("WAYLAND_DISPLAY", raising=False)
+        yield dict(os.environ), home
 
 
 def _session(env, jobs, timeout=240) -> list[dict]:
