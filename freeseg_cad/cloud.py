@@ -600,14 +600,13 @@ def validate_points(pts: np.ndarray, name: str, *, lines=None) -> None:
         return f"line {lines[row]}"
 
     n = pts.shape[0]
-    bad = ~np.isfinite(pts).all(axis=1)
-    if bad.any():
-        r = int(np.argmax(bad))
+    lo, hi = (pts.min(axis=0), pts.max(axis=0)) if n else (np.zeros(3), np.zeros(3))
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):  # min/max propagate NaN; inf shows
+        r = int(np.argmax(~np.isfinite(pts).all(axis=1)))
         what = "NaN" if np.isnan(pts[r]).any() else "inf"
         raise InputError(f"{name}: {where(r)}: {what} in the coordinates; remove or re-measure the point")
-    big = (np.abs(pts) > MAX_ABS_MM).any(axis=1)
-    if big.any():
-        r = int(np.argmax(big))
+    if max(-float(lo.min()), float(hi.max())) > MAX_ABS_MM:
+        r = int(np.argmax((np.abs(pts) > MAX_ABS_MM).any(axis=1)))
         raise InputError(
             f"{name}: {where(r)}: coordinate {np.abs(pts[r]).max():.3g} mm is absurd "
             f"(over {MAX_ABS_MM:.0e} mm); the cloud must be in mm"
@@ -615,8 +614,8 @@ def validate_points(pts: np.ndarray, name: str, *, lines=None) -> None:
     if n < MIN_POINTS:
         raise InputError(f"{name}: only {n} points; a surface fit needs at least {MIN_POINTS}")
     xy = pts[:, :2]
-    ext = xy.max(axis=0) - xy.min(axis=0)
-    scale = float(max(ext.max(), np.abs(xy).max(), 1.0))
+    ext = hi[:2] - lo[:2]
+    scale = float(max(ext.max(), np.abs(lo[:2]).max(), np.abs(hi[:2]).max(), 1.0))
     if ext.max() <= 1e-9 * scale:
         raise InputError(f"{name}: all {n} points share one (x, y); a surface needs an area of points")
     c = xy - xy.mean(axis=0)
@@ -634,15 +633,15 @@ def validate_points(pts: np.ndarray, name: str, *, lines=None) -> None:
         )
     # height field: quantise (x, y) to 1e-9 of the extent and look for equal keys with different z
     q = max(float(ext.max()) * 1e-9, 1e-12)
-    ix = np.round((xy[:, 0] - xy[:, 0].min()) / q).astype(np.int64)
-    iy = np.round((xy[:, 1] - xy[:, 1].min()) / q).astype(np.int64)
+    ix = np.round((xy[:, 0] - lo[0]) / q).astype(np.int64)
+    iy = np.round((xy[:, 1] - lo[1]) / q).astype(np.int64)
     key = ix * (int(iy.max()) + 1) + iy
     order = np.argsort(key, kind="stable")
     ks = key[order]
     same = np.flatnonzero(ks[1:] == ks[:-1])
     if same.size:
         za, zb = pts[order[same], 2], pts[order[same + 1], 2]
-        tol = 1e-6 * max(float(np.ptp(pts[:, 2])), 1.0)
+        tol = 1e-6 * max(float(hi[2] - lo[2]), 1.0)
         clash = np.abs(za - zb) > tol
         if clash.any():
             j = int(np.argmax(clash))
