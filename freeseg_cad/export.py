@@ -68,6 +68,9 @@ def atomic_outdir(outdir: str | Path, *, force: bool = False):
     parent = out.resolve().parent
     with _terminate_as_interrupt():
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-tmp-", dir=parent))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private (0700); OUTDIR is an ordinary folder
         try:
             yield tmp
             check_outdir_target(out, force=force)
