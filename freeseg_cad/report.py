@@ -159,11 +159,6 @@ class _Raster:
         out[m] = values[self.index[m]]
         return out
 
-    @property
-    def pixel(self) -> tuple[float, float]:
-        u0, u1, v0, v1 = self.extent
-        return (u1 - u0) / self.index.shape[1], (v1 - v0) / self.index.shape[0]
-
 
 def _raster(u: np.ndarray, v: np.ndarray, *, max_pixels: int = 500) -> _Raster:
     from .fit import detect_grid
@@ -228,6 +223,8 @@ def _save(fig, path: Path) -> None:
 
 def _side_legend(ax, **kw) -> None:
     """A legend right of the axes (the tight bounding box of the PNG takes it in)."""
+    if "handles" not in kw and not ax.get_legend_handles_labels()[0]:
+        return
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8, frameon=False,
               title_fontsize=8, **kw)
 
@@ -374,13 +371,6 @@ def _plot_regions(d: _Data, path: Path) -> None:
         ax.text(0.0, -0.12, "boundaries from the per-point regions (no outlines in the manifest)",
                 transform=ax.transAxes, fontsize=7, color="0.35")
     _save(fig, path)
-
-
-def _region_palette(n: int):
-    from matplotlib import colormaps
-
-    base = colormaps["tab20"].colors
-    return [_lighten(base[i % len(base)], 0.25) for i in range(n)]
 
 
 def _cluster_centres(d: _Data):
