@@ -118,7 +118,11 @@ def test_tables_hold_the_manifest_numbers(run):
         key = cell["key"]
         scale = 100.0 if ("purity" in key or "fraction" in key or "reduction" in key) else (
             1e3 if key.startswith("fit.") and key.endswith("_mm") else 1.0)
-        assert shown == pytest.approx(want * scale, rel=2e-3, abs=1e-9), cell  # displayed, rounded
+        if "e" in text:  # displayed in scientific notation: 4 significant digits
+            tol = abs(want * scale) * 5e-4
+        else:  # half a unit of the last digit shown
+            tol = 0.5 * 10.0 ** -(len(text.split(".")[1]) if "." in text else 0)
+        assert abs(shown - want * scale) <= tol * (1 + 1e-9), cell  # displayed = the value, rounded
         checked.add(key)
     for i in range(len(m["regions"])):
         for k in ("area_mm2", "points", "purity", "cam.tool_diameter_mm", "cam.spindle_rpm",
