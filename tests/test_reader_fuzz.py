@@ -268,12 +268,14 @@ def npy_file(draw):
     shape = tuple(draw(st.lists(st.integers(0, 40), min_size=0, max_size=3)))
     dtype = np.dtype(draw(st.sampled_from(NPY_DTYPES)))
     count = int(np.prod(shape)) if shape else 1
-    raw = np.frombuffer(
-        draw(st.binary(min_size=count * dtype.itemsize, max_size=count * dtype.itemsize)), dtype
-    )
+    nbytes = count * dtype.itemsize
+    if nbytes <= 512:  # hypothesis draws small payloads; big ones come from a seeded generator
+        payload = draw(st.binary(min_size=nbytes, max_size=nbytes))
+    else:
+        payload = np.random.default_rng(draw(st.integers(0, 2**32 - 1))).bytes(nbytes)
+    raw = np.frombuffer(payload, dtype)
     if kind == "valid" and dtype.kind == "f" and len(shape) == 2:
-        g = np.random.default_rng(count).uniform(-50, 50, count).astype(dtype)
-        raw = g
+        raw = np.random.default_rng(count).uniform(-50, 50, count).astype(dtype)
     a = raw.reshape(shape) if shape else raw.reshape(())
     b = io.BytesIO()
     np.save(b, a, allow_pickle=False)
