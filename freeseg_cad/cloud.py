@@ -89,7 +89,8 @@ class PointCloud:
             raw = np.asarray(points)
             if raw.dtype.kind == "c":
                 raise TypeError("complex numbers")
-            a = raw.astype(float, copy=False)
+            with np.errstate(invalid="ignore", over="ignore"):  # signalling NaNs: validated below
+                a = raw.astype(float, copy=False)
         except (TypeError, ValueError, OverflowError) as exc:
             raise InputError(f"{name}: expected an (n, 3) array of x y z numbers ({exc})") from exc
         if a.ndim != 2 or a.shape[1] < 3:
@@ -186,7 +187,8 @@ def _read_npy(data: bytes, name: str) -> np.ndarray:
         if a.ndim == 1 and {"x", "y", "z"} <= set(names) and len(set(names)) == len(names):
             fields = [a[a.dtype.names[names.index(c)]] for c in "xyz"]
             if all(f.ndim == 1 and f.dtype.kind in "iuf" for f in fields):
-                return np.column_stack([f.astype(float) for f in fields])
+                with np.errstate(invalid="ignore"):  # signalling NaNs: validated later
+                    return np.column_stack([f.astype(float) for f in fields])
             kinds = ", ".join(str(a.dtype.fields[a.dtype.names[names.index(c)]][0]) for c in "xyz")
             raise InputError(f"{name}: .npy fields x, y, z are {kinds}, not real numbers; {hint}")
         raise InputError(f"{name}: .npy holds a record array with fields {a.dtype.names}; {hint}")
@@ -198,7 +200,8 @@ def _read_npy(data: bytes, name: str) -> np.ndarray:
         raise InputError(
             f"{name}: .npy holds shape {a.shape} of {a.dtype}; expected (n, 3) real numbers x y z"
         )
-    return np.ascontiguousarray(a[:, :3], dtype=float)
+    with np.errstate(invalid="ignore"):  # float32 signalling NaNs warn on the cast: validated later
+        return np.ascontiguousarray(a[:, :3], dtype=float)
 
 
 # -- .ply ----------------------------------------------------------------------------------------
@@ -300,7 +303,8 @@ def _read_ply(data: bytes, name: str):
             f"{len(body)} bytes after the header: truncated"
         )
     v = np.frombuffer(body, dtype=dt, count=count)
-    return np.column_stack([v[f"f{k}"].astype(float) for k in cols]), None
+    with np.errstate(invalid="ignore"):  # signalling NaNs: validated later
+        return np.column_stack([v[f"f{k}"].astype(float) for k in cols]), None
 
 
 # -- text ----------------------------------------------------------------------------------------

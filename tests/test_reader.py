@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import io
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -557,3 +558,21 @@ def test_layers_tolerance(pts):
     far = np.vstack([pts, pts[:1] + [0, 0, 10e-6 * span]])
     with pytest.raises(InputError, match=rf"point 1 and point {len(pts) + 1} have the same"):
         validate_points(far, "f")
+
+
+@pytest.mark.parametrize("fmt", ["npy", "ply"])
+def test_float32_signalling_nan_is_refused_without_a_warning(tmp_path, pts, fmt):
+    """float32 signalling NaNs (a misfire's bit pattern) warn when cast to float64; the reader
+    must stay silent (the CLI's stderr is one line) and name the point."""
+    a = pts.astype("<f4")
+    a.view("<u4")[4, 2] = 0x7FA00000  # a signalling NaN
+    if fmt == "npy":
+        path = write(tmp_path, "snan.npy", npy_bytes(a))
+    else:
+        head = f"ply\nformat binary_little_endian 1.0\nelement vertex {len(a)}\n"
+        head += "property float x\nproperty float y\nproperty float z\nend_header\n"
+        path = write(tmp_path, "snan.ply", head.encode() + a.tobytes())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError, match=r": point 5: NaN in the coordinates"):
+            read_cloud(path)
