@@ -430,7 +430,7 @@ def _parse_table(
     if not slow:
         try:
             # pandas' skiprows miscounts blank lines in files with bare-CR line ends: cut the bytes instead
-            body = memoryview(data)[_after_line(data, header_lines):] if header_lines else data
+            body = memoryview(data)[_after_line(data, header_lines) :] if header_lines else data
             df = pd.read_csv(
                 io.BytesIO(body),
                 sep=sep if sep else r"\s+",
@@ -448,11 +448,14 @@ def _parse_table(
                 quoting=0,
             )
             a = df.to_numpy(dtype=float)
-        except pd.errors.EmptyDataError:
-            raise InputError(
-                f"{name}: holds no data lines after the header; expected x y z per line"
-            ) from None
-        except (ValueError, pd.errors.ParserError, UnicodeDecodeError, OverflowError):
+        except (
+            ValueError,
+            pd.errors.ParserError,
+            pd.errors.EmptyDataError,
+            UnicodeDecodeError,
+            OverflowError,
+        ):
+            # EmptyDataError too: pandas gives up on a first line of blanks and a comment (' #')
             slow = True
     if not slow:
         if sep is not None and a.shape[1] > min_cols and np.isnan(a[:, -1]).all():
@@ -616,7 +619,7 @@ def validate_points(pts: np.ndarray, name: str, *, lines=None) -> None:
             f"(over {MAX_ABS_MM:.0e} mm); the cloud must be in mm"
         )
     if n < MIN_POINTS:
-        raise InputError(f"{name}: only {n} points; a surface fit needs at least {MIN_POINTS}")
+        raise InputError(f"{name}: only {n} point{'s' * (n != 1)}; a surface fit needs at least {MIN_POINTS}")
     xy = pts[:, :2]
     ext = hi[:2] - lo[:2]
     scale = float(max(ext.max(), np.abs(lo[:2]).max(), np.abs(hi[:2]).max(), 1.0))

@@ -65,6 +65,7 @@ TEXT_LAYOUTS = {
         + "\n# end\n"
     ),
     "header.txt": lambda p: "x y z\n" + "\n".join(fmt_rows(p)) + "\n",
+    "blank_then_comment_first.txt": lambda p: " #\n  # c\n" + "\n".join(fmt_rows(p)) + "\n",
     "comment_blank_header.txt": lambda p: "# part 7\n\nX Y Z\n\n" + "\n".join(fmt_rows(p)) + "\n",
     "header_csv.csv": lambda p: "x,y,z\n" + "\n".join(fmt_rows(p, ",")) + "\n",
     "quoted.csv": lambda p: (
