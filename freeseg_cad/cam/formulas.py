@@ -108,8 +108,9 @@ def stepover_mm(radius_mm, scallop_mm, curvature_per_mm=0.0, cos_slope=1.0) -> n
     -------
     ndarray
         ``2 A sin(theta/2) cos(alpha)``, mm; ``2 sqrt(h (2R - h)) cos(alpha)`` on a plane. Capped
-        at R. Where the section is concave with ``rho <= R`` (the ball does not fit) the spacing
-        is ``2 A`` with ``A = max(rho - R, 0)``.
+        at R. NaN where the section is concave with ``rho <= R``: the ball does not fit there
+        (callers take ``nanmin`` over the points a gouge-free ball can reach). Near that limit
+        the spacing falls to 0: the centres crowd as the ball conforms to the section.
 
     Examples
     --------
@@ -121,7 +122,7 @@ def stepover_mm(radius_mm, scallop_mm, curvature_per_mm=0.0, cos_slope=1.0) -> n
     R, h, flat, rho, A, sin_half = _two_circle(radius_mm, scallop_mm, curvature_per_mm)
     plane = 2.0 * np.sqrt(np.maximum(h * (2 * R - h), 0.0))
     with np.errstate(invalid="ignore"):
-        d = np.where(flat, plane, 2.0 * np.maximum(A, 0.0) * sin_half)
+        d = np.where(flat, plane, np.where(A > 0, 2.0 * A * sin_half, np.nan))
     d = np.minimum(d, R) * np.asarray(cos_slope, float)
     return d
 

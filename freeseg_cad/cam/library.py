@@ -130,6 +130,11 @@ class ToolLibrary:
     depth_of_cut_mm: float
     material: str = ""
 
+    @property
+    def source(self) -> str:
+        """The file it was read from (alias of ``path``)."""
+        return self.path
+
     def by_id(self, tool_id: str) -> Tool:
         for t in self.tools:
             if t.id == tool_id:
@@ -171,6 +176,11 @@ class Machine:
     plunge_mm: float
     plunge_feed_fraction: float
     spindle_step_rpm: float = 0.0
+
+    @property
+    def source(self) -> str:
+        """The file it was read from (alias of ``path``)."""
+        return self.path
 
 
 # -- reading ---------------------------------------------------------------------------------------

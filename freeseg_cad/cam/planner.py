@@ -165,6 +165,18 @@ class _Analysis:
     fyy: np.ndarray
     domain: tuple[float, float, float, float]
 
+    @property
+    def k1(self) -> np.ndarray:
+        """Largest principal curvature (positive concave) of the graph at the grid points, 1/mm."""
+        fx, fy = self.fx, self.fy
+        E, F, G = 1 + fx * fx, fx * fy, 1 + fy * fy
+        w = np.sqrt(1 + fx * fx + fy * fy)
+        L, M, N = self.fxx / w, self.fxy / w, self.fyy / w
+        det = E * G - F * F
+        K = (L * N - M * M) / det
+        H = (E * N + G * L - 2 * F * M) / (2 * det)
+        return H + np.sqrt(np.maximum(H * H - K, 0.0))
+
     def lookup(self, xy: np.ndarray) -> np.ndarray:
         x0, _, y0, _ = self.domain
         i = np.clip(((xy[:, 0] - x0) / self.px).astype(np.int64), 0, len(self.xs) - 1)
@@ -287,6 +299,20 @@ def _estimate_time(
     return float(cut + links + approach)
 
 
+def _min_stepover(d: np.ndarray, k1: np.ndarray, radius_mm: float, safety: float) -> float:
+    """The smallest step-over over the points where the ball is gouge-free (``R <= safety / k1``).
+
+    Elsewhere (a concave spot tighter than the ball, which the region's min radius missed, or any
+    spot for a tool planned over a whole surface it does not fit) the ball cannot finish the
+    surface anyway, the drop cutter keeps it out, and the spacing there would crowd towards 0.
+    """
+    d = np.asarray(d, float)
+    ok = np.isfinite(d) & (k1 * radius_mm <= safety * (1 + 1e-9))
+    if not ok.any():
+        raise CamError("the ball fits nowhere on this area (every concave section is tighter than it)")
+    return float(d[ok].min())
+
+
 def _cam_dict(
     tool: Tool,
     machine: Machine,
@@ -404,11 +430,14 @@ def surface_raster(
     threads: int = 2,
     slope_correction: bool = True,
     analysis_pitch_mm: float | None = None,
+    safety_factor: float = 0.9,
 ) -> tuple[Program, dict]:
     """One tool's raster over the whole surface (the baseline of :func:`plan_cam`, for any tool).
 
     The step-over is the smallest over the surface's analysis grid, as for the whole-surface
-    baseline; the tool need not be gouge-free (the drop cutter keeps it above the surface).
+    baseline, among the points where the ball is gouge-free (``R <= safety_factor / k1``); the
+    tool need not be gouge-free everywhere (the drop cutter keeps it above the surface and leaves
+    material where it does not fit).
 
     Returns
     -------
@@ -423,7 +452,9 @@ def surface_raster(
     kappa, cosa = cross_curvature(an.fx, an.fy, an.fxx, an.fxy, an.fyy, angle_deg)
     if not slope_correction:
         cosa = np.ones_like(cosa)
-    d = float(np.min(stepover_mm(tool.radius_mm, scallop_mm, kappa, cosa)))
+    d = _min_stepover(
+        stepover_mm(tool.radius_mm, scallop_mm, kappa, cosa), an.k1, tool.radius_mm, safety_factor
+    )
     if mesh is None:
         mesh = build_surface_mesh(
             surface, tol_mm=max(0.1 * scallop_mm, 1e-4), max_edge_mm=min(2.0, span / 10)
@@ -463,6 +494,7 @@ def plan_cam(
     threads: int = 2,
     analysis_pitch_mm: float | None = None,
     slope_correction: bool = True,
+    curvature_correction: bool = True,
 ) -> CamPlan:
     """Plan the finishing of every region and of the whole surface.
 
@@ -495,6 +527,10 @@ def plan_cam(
         Shrink the xy pass spacing by the cosine of the slope across the passes (the scallop is
         then held on steep walls too). False: curvature correction only, as CAM systems that
         apply the scallop step-over in the drive plane do (for comparison, docs/cam.md).
+    curvature_correction : bool
+        Use the two-circle geometry with the curvature across the passes. False: the plane
+        formula ``2 sqrt(h (2R - h))`` (with both corrections off: a drive-plane raster's
+        step-over, for comparison).
 
     Returns
     -------
@@ -557,6 +593,7 @@ def plan_cam(
                 "add a smaller ball"
             )
     whole_tool = whole_surface_tool(lib, regions)
+    safety = lib.gouge_safety_factor
     feeds = {t.id: feed_mm_min(t, spindle_rpm(t, mach), mach) for t in lib.tools}
 
     def plan_area(
@@ -565,15 +602,18 @@ def plan_cam(
         """Best (angle, step-over, estimate) per candidate tool over the points ``sel``."""
         best: dict[str, _Choice] = {}
         derivs = (an.fx[sel], an.fy[sel], an.fxx[sel], an.fxy[sel], an.fyy[sel])
+        k1 = an.k1[sel]
         for ang in angles:
             kappa, cosa = cross_curvature(*derivs, ang)
             if not slope_correction:
                 cosa = np.ones_like(cosa)
+            if not curvature_correction:
+                kappa = np.zeros_like(kappa)
             t = math.radians(ang)
             ft = derivs[0] * math.cos(t) + derivs[1] * math.sin(t)
             ft_factor = float(np.mean(np.sqrt(1 + ft * ft)))
             for tool in cands:
-                d = float(np.min(stepover_mm(tool.radius_mm, h, kappa, cosa)))
+                d = _min_stepover(stepover_mm(tool.radius_mm, h, kappa, cosa), k1, tool.radius_mm, safety)
                 est = _estimate_time(
                     an,
                     inside,
