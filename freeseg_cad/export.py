@@ -39,8 +39,11 @@ def check_outdir_target(outdir: str | Path, *, force: bool = False) -> Path:
     parent = out.resolve().parent
     if not parent.exists():
         raise ExportError(f"{out}: its parent folder {parent} does not exist; create it first")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ExportError(f"{out}: cannot write in {parent} (permission denied); choose another folder")
+    try:  # really try: os.access says yes to root on a read-only mount or under a file
+        probe = tempfile.mkdtemp(prefix=f".{out.name}.freeseg-probe-", dir=parent)
+        os.rmdir(probe)
+    except OSError as exc:
+        raise ExportError(f"{out}: cannot write in {parent} ({exc.strerror}); choose another folder") from exc
     return out
 
 

@@ -75,13 +75,24 @@ def test_points_csv_rows_are_the_input_in_order(small_run):
     assert np.abs(xyz - pts).max() < 1e-9
 
 
-@pytest.mark.parametrize("check", ["invariants", "metadata", "classify", "cam"])
+@pytest.mark.parametrize("check", ["invariants", "metadata", "cam"])
 def test_design_card_checker(small_run, check):
     _, truth, out = small_run
-    extra = [truth] if check in ("classify", "cam") else []
+    extra = [truth] if check == "cam" else []
     if check == "cam":
         extra.append("min_time_reduction=0.0")  # a 40 mm part: the 15 % figure is for the 100 mm paper part
     rc, msg = _check(check, out, *extra)
+    assert rc == 0, msg
+
+
+def test_classification_of_the_shipped_paper_sample(tmp_path):
+    """The 100 mm sample at 1 mm pitch: the issue's accuracy figures, judged by the checker."""
+    out = tmp_path / "paper"
+    r = _freeseg("segment", SAMPLES / "paper_1mm.txt", "-o", out, "--no-toolpaths", "--no-report", "--quiet")
+    assert r.returncode == 0, r.stderr
+    rc, msg = _check("classify", out, SAMPLES / "paper_1mm_truth.npz")
+    assert rc == 0, msg
+    rc, msg = _check("invariants", out)
     assert rc == 0, msg
 
 
