@@ -455,6 +455,7 @@ def cluster_kinds(
     min_kind_share: float = 1e-3,
     patch_cells: int = 64,
     cover_patches: bool = True,
+    refit_tol: float = 3e-4,
 ) -> ClusterSites:
     """Fuzzy c-means per kind on the point positions, then one site for every uncovered patch.
 
@@ -484,6 +485,10 @@ def cluster_kinds(
         are sparser: a cell is at least twice the mean point spacing).
     cover_patches : bool
         Add a site for every patch left without one of its kind (module docstring).
+    refit_tol : float
+        Stop test (RMS membership change) of the fit on the whole sub-sample; 3e-4 leaves the
+        centres within ~0.1-0.3 mm of the converged ones on the workpieces at a fraction of the
+        iterations of 1e-4 (measured: 76 -> ~30 for the concave kind of ``paper``).
 
     Returns
     -------
@@ -531,11 +536,15 @@ def cluster_kinds(
             sweep = _subsample(np.arange(len(sample)), sweep_samples, rng)
             chosen, tried = choose_cluster_count(Xs[sweep], c_min=max(1, n_patches), m=m, seed=seed)
             c = len(chosen.centres)
-            fit = fuzzy_cmeans(Xs, c, m=m, seed=seed, init_centres=chosen.centres) if c > 1 else None
+            fit = (
+                fuzzy_cmeans(Xs, c, m=m, seed=seed, tol=refit_tol, init_centres=chosen.centres)
+                if c > 1
+                else None
+            )
             fit = fit or fuzzy_cmeans(Xs, 1, m=m)
         else:
             c = min(int(clusters), len(sample))
-            fit = fuzzy_cmeans(Xs, c, m=m, seed=seed)
+            fit = fuzzy_cmeans(Xs, c, m=m, seed=seed, tol=refit_tol)
         fits[k] = dict(info, n_samples=len(sample), clusters=c, validity=tried, fit=fit, sample=sample)
 
     centres = {k: f["fit"].centres * scale + origin for k, f in fits.items() if "fit" in f}

@@ -275,7 +275,7 @@ def _bary_weights(xc: np.ndarray) -> np.ndarray:
 
 
 def partition_areas(
-    surface: BSplineSurface, part: Partition, *, qu: int = 8, qv: int = 12, qe: int = 8, qp: int = 8
+    surface: BSplineSurface, part: Partition, *, qu: int = 6, qv: int = 12, qe: int = 10, qp: int = 10
 ) -> tuple[np.ndarray, float]:
     """Surface area of every region of a partition, and of the whole domain.
 
@@ -285,6 +285,11 @@ def partition_areas(
     left of the point (``qu``-point Gauss per u-span, interpolated in v from ``qv`` Chebyshev nodes
     per v-span) plus a ``qp``-point Gauss integral over the rest. The domain's area comes from a
     tensor rule on the same table, independently of the edges.
+
+    The default orders (6, 12, 10, 10) agree with (16, 24, 16, 16) to ~1e-14 on the workpieces
+    (0.5 mm knot spans) and to 1e-10 on a steep 8 mm Gaussian bump of sigma 2.8 mm over 0.75-1.5 mm
+    spans, where (6, 8, 6, 6) was off by 2.5e-8; ``BRepGProp`` at tolerance 1e-12 agrees to ~1e-12
+    (``tests/test_trim.py``), at its usual 1e-9 only to ~1e-8.
 
     Parameters
     ----------
@@ -365,7 +370,7 @@ def partition_areas(
     return areas, total
 
 
-def surface_area(surface: BSplineSurface, *, qu: int = 8, qv: int = 12) -> float:
+def surface_area(surface: BSplineSurface, *, qu: int = 6, qv: int = 12) -> float:
     """Area of the whole surface over its domain, mm² (tensor Gauss / Fejér rule per knot cell)."""
     from threadpoolctl import threadpool_limits
 

@@ -6,6 +6,7 @@ kinds and k1 come either from the exact workpiece or from the spline's own curva
 
 from __future__ import annotations
 
+import functools
 import json
 import subprocess
 import sys
@@ -93,7 +94,9 @@ def check_segmentation(seg, surf, uv, kinds, k1, *, tiling=True):
     # areas: sum to the surface, and to the independent tensor-rule area of the whole surface
     areas = np.array([r.area_mm2 for r in seg.regions])
     assert (areas > 0).all()
-    assert areas.sum() == pytest.approx(seg.parent_area_mm2, rel=1e-9)
+    # two different quadratures (edge line integrals, tensor rule): ~1e-14 on the workpieces,
+    # ~1e-9 on steep bumps over coarse knot spans; BRepGProp at tol 1e-9 is good to ~1e-8
+    assert areas.sum() == pytest.approx(seg.parent_area_mm2, rel=1e-8)
     assert seg.parent_area_mm2 == pytest.approx(surface_area(surf), rel=1e-12)
     # cells (outer + holes) are the regions in uv, and tile the domain
     u0, u1, v0, v1 = surf.domain
@@ -102,11 +105,18 @@ def check_segmentation(seg, surf, uv, kinds, k1, *, tiling=True):
     uv_area = sum(ring_area(o) + sum(ring_area(h) for h in holes) for o, holes in seg.cells)
     assert uv_area == pytest.approx((u1 - u0) * (v1 - v0), rel=1e-12)
     # every point lies in exactly one region's cell polygons, the one point_region names
-    sample = np.random.default_rng(0).choice(n, size=min(n, 400), replace=False)
+    inner = np.flatnonzero(
+        (uv[:, 0] > u0 + 1e-9) & (uv[:, 0] < u1 - 1e-9) & (uv[:, 1] > v0 + 1e-9) & (uv[:, 1] < v1 - 1e-9)
+    )
+    sample = np.random.default_rng(0).choice(inner, size=min(len(inner), 400), replace=False)
     hits = np.array([point_in_rings(uv[sample], seg.partition.rings(i)) for i in range(R)])
-    on_edge = hits.sum(axis=0) != 1  # a point exactly on an edge may count twice or never
-    assert on_edge.mean() < 0.05
-    np.testing.assert_array_equal(hits.argmax(axis=0)[~on_edge], pr[sample][~on_edge])
+    if len(sample):
+        # a point on an edge (two sites equally near: symmetric clouds) may count twice or never
+        d2, _ = cKDTree(seg.sites_uv).query(uv[sample], k=min(2, len(seg.sites_uv)))
+        tie = (d2[:, 1] - d2[:, 0] < 1e-7 * (u1 - u0)) if d2.ndim == 2 else np.zeros(len(sample), bool)
+        on_edge = (hits.sum(axis=0) != 1) | tie
+        assert (hits.sum(axis=0) != 1)[~tie].mean() <= 0.01 if (~tie).any() else True
+        np.testing.assert_array_equal(hits.argmax(axis=0)[~on_edge], pr[sample][~on_edge])
     # memberships of the fuzzy c-means fits sum to 1 per sample
     for _kind, (idx, U) in seg.memberships.items():
         if U.size:
@@ -122,14 +132,20 @@ def check_segmentation(seg, surf, uv, kinds, k1, *, tiling=True):
 # -- the workpieces ---------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module", params=["bumps", "paper"])
-def wp_case(request):
-    wp = workpiece(request.param)
+@functools.cache
+def _workpiece_case(name: str):
+    wp = workpiece(name)
     surf = surface_of(wp.height, (0, 100, 0, 100), n=81)
     uv = grid_points(surf.domain, 91)
     kinds = wp.kinds(uv[:, 0], uv[:, 1])
     k1 = wp.curvature(uv[:, 0], uv[:, 1]).k1
-    return request.param, surf, uv, kinds, k1
+    return name, surf, uv, kinds, k1
+
+
+@pytest.fixture(params=["bumps", "paper"])
+def wp_case(request):
+    """A workpiece's spline, a 91 x 91 point grid and the exact kinds and k1 there."""
+    return _workpiece_case(request.param)
 
 
 def test_workpieces_both_modes(wp_case):
@@ -153,21 +169,18 @@ def test_workpieces_both_modes(wp_case):
     assert {c["kind"] for c in refined.cluster_report} == {KINDS[k] for k in np.unique(kinds)}
 
 
-def test_areas_agree_with_opencascade(wp_case):
-    name, surf, uv, kinds, k1 = wp_case
-    if name != "bumps":
-        pytest.skip("one workpiece is enough (BRepGProp takes seconds per refined face)")
+def test_areas_agree_with_opencascade():
+    # one workpiece: BRepGProp takes seconds per refined face
+    name, surf, uv, kinds, k1 = _workpiece_case("bumps")
     seg = segment_surface(surf, uv, kinds, k1)
     occ = np.array([face_area(r.face) for r in seg.regions])
     np.testing.assert_allclose([r.area_mm2 for r in seg.regions], occ, rtol=1e-7)
     assert seg.parent_area_mm2 == pytest.approx(face_area(seg.parent_face), rel=1e-7)
 
 
-def test_outdir_passes_the_project_checker(wp_case, tmp_path):
+def test_outdir_passes_the_project_checker(tmp_path):
     """Write the regions the way DESIGN.md lays out OUTDIR and run check_outdir.py invariants."""
-    name, surf, uv, kinds, k1 = wp_case
-    if name != "paper":
-        pytest.skip("one workpiece is enough")
+    name, surf, uv, kinds, k1 = _workpiece_case("paper")
     # a coarser cloud: fewer boundary edges, so the checker's BRepGProp areas take seconds, not tens
     keep = (np.round(uv / (100 / 90)) % 2 == 0).all(axis=1)
     uv, kinds, k1 = uv[keep], kinds[keep], k1[keep]
@@ -234,6 +247,27 @@ def test_cloud_with_a_hole_still_tiles_the_surface():
         assert seg.regions  # the hole is covered by the regions around it
         centre = seg.locate(np.array([[50.0, 50.0]]))
         assert 0 <= centre[0] < len(seg.regions)
+
+
+DEGENERATE = {
+    "one point": np.array([[37.0, 61.0]]),
+    "one point fifty times": np.tile([[30.0, 40.0]], (50, 1)),
+    "points on a line": np.column_stack([np.linspace(0, 100, 500), np.full(500, 50.0)]),
+    "points in one corner": np.random.default_rng(0).uniform(0, 5, (300, 2)),
+    "points on the boundary only": np.array(
+        [[0, 0], [100, 100], [0, 100], [100, 0], [50, 0], [0, 50]], float
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(DEGENERATE))
+def test_degenerate_clouds_still_tile(name):
+    surf = surface_of(workpiece("paper").height, (0, 100, 0, 100), n=41)
+    uv = DEGENERATE[name]
+    kinds, k1 = kinds_of(surf, uv)
+    for mode in ("refined", "paper"):
+        seg = segment_surface(surf, uv, kinds, k1, boundary=mode)
+        check_segmentation(seg, surf, uv, kinds, k1)
 
 
 def test_explicit_cluster_count_in_the_paper_mode():
