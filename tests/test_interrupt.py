@@ -27,9 +27,9 @@ PATIENCE_S = 300.0
 
 @pytest.fixture(scope="module")
 def cloud(tmp_path_factory) -> Path:
-    """30 x 30 mm of the peaks workpiece at 1 mm pitch: a few seconds of work, 13 regions."""
-    path = tmp_path_factory.mktemp("cloud") / "peaks30.txt"
-    p = sample_points(workpiece("peaks", 30.0), pitch_mm=1.0, noise_mm=0.0035, seed=0)
+    """20 x 20 mm of the peaks workpiece at 1 mm pitch: a few seconds of work after the imports."""
+    path = tmp_path_factory.mktemp("cloud") / "peaks20.txt"
+    p = sample_points(workpiece("peaks", 20.0), pitch_mm=1.0, noise_mm=0.0035, seed=0)
     np.savetxt(path, p, fmt="%.6f", header="x y z", comments="")
     return path
 
@@ -88,8 +88,12 @@ def test_interrupt_leaves_nothing(tmp_path, cloud, sig, phase):
     code, err = interrupt(["segment", cloud, "-o", "out", "--no-toolpaths"], tmp_path, sig, phase)
     assert code != 0, err
     if sig == signal.SIGINT or phase == "export":
-        # Python's handler ran: the CLI says so in one line and exits 130, no traceback
-        assert code == 130, err
+        # Python's handler ran: the CLI says so in one line, no traceback, exit 130. Under
+        # ``python -m`` CPython may then die by SIGINT instead (-2): it keeps a stale "unhandled
+        # KeyboardInterrupt" flag when the interrupt landed inside an exec/eval of a string, and
+        # checks it after a SystemExit from ``-m`` (not from a script such as the ``freeseg``
+        # console script, which exits 130). Both are a correct Ctrl-C status.
+        assert code in (130, -signal.SIGINT), err
         assert "freeseg: interrupted" in err and "Traceback" not in err, err
     assert not (tmp_path / "out").exists()
     assert debris(tmp_path) == []
@@ -105,6 +109,7 @@ def test_interrupted_force_keeps_old_outdir(tmp_path, cloud, sig):
     code, err = interrupt(
         ["segment", cloud, "-o", "out", "--no-toolpaths", "--force"], tmp_path, sig, "export"
     )
-    assert code == 130, err
+    assert code in (130, -signal.SIGINT), err  # see test_interrupt_leaves_nothing
+    assert "freeseg: interrupted" in err and "Traceback" not in err, err
     assert snapshot(old) == before
     assert debris(tmp_path) == []
