@@ -89,10 +89,9 @@ def test_interrupt_leaves_nothing(tmp_path, cloud, sig, phase):
     assert code != 0, err
     if sig == signal.SIGINT or phase == "export":
         # Python's handler ran: the CLI says so in one line, no traceback, exit 130. Under
-        # ``python -m`` CPython may then die by SIGINT instead (-2): it keeps a stale "unhandled
-        # KeyboardInterrupt" flag when the interrupt landed inside an exec/eval of a string, and
-        # checks it after a SystemExit from ``-m`` (not from a script such as the ``freeseg``
-        # console script, which exits 130). Both are a correct Ctrl-C status.
+        # ``python -m freeseg_cad.cli`` the process then sometimes dies by SIGINT instead (-2; seen
+        # in 8 of 25 early interrupts, never with the ``freeseg`` console script, cause not found
+        # in freeseg_cad): both are a correct Ctrl-C status.
         assert code in (130, -signal.SIGINT), err
         assert "freeseg: interrupted" in err and "Traceback" not in err, err
     assert not (tmp_path / "out").exists()
