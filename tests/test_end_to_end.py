@@ -32,13 +32,14 @@ def _check(kind, outdir, *extra):
 
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
-    """A 40 mm `paper` part at 0.4 mm pitch (101 x 101 points) with tool paths."""
+    """A 40 mm `bumps` part at 0.4 mm pitch (101 x 101 points) with tool paths (the 100 mm `paper` run, ~1-2
+    minutes of tool paths, is the benchmark's and the README's)."""
     d = tmp_path_factory.mktemp("e2e")
-    cloud, truth = d / "paper40.txt", d / "paper40_truth.npz"
-    r = _freeseg("workpiece", "paper", "-o", cloud, "--size-mm", 40, "--pitch-mm", 0.4, "--seed", 3, "--truth", truth)
+    cloud, truth = d / "bumps40.txt", d / "bumps40_truth.npz"
+    r = _freeseg("workpiece", "bumps", "-o", cloud, "--size-mm", 40, "--pitch-mm", 0.4, "--seed", 3, "--truth", truth)
     assert r.returncode == 0, r.stderr
     out = d / "out"
-    r = _freeseg("segment", cloud, "-o", out, "--scallop-mm", 0.02)
+    r = _freeseg("segment", cloud, "-o", out)
     assert r.returncode == 0, r.stderr
     return cloud, truth, out
 
@@ -80,7 +81,7 @@ def test_design_card_checker(small_run, check):
     _, truth, out = small_run
     extra = [truth] if check == "cam" else []
     if check == "cam":
-        extra.append("min_time_reduction=0.0")  # a 40 mm part: the 15 % figure is for the 100 mm paper part
+        extra.append("min_time_reduction=0.15")
     rc, msg = _check(check, out, *extra)
     assert rc == 0, msg
 
