@@ -222,19 +222,63 @@ def _area_density(surface: BSplineSurface, d: dict) -> np.ndarray:
     return np.sqrt(nx * nx + ny * ny + nz * nz)
 
 
-def _grid_first_derivatives(surface: BSplineSurface, u: np.ndarray, v: np.ndarray) -> dict:
-    """``Su`` and ``Sv`` on the grid ``u x v`` (two dense products each, no ``S``)."""
-    from .surface import basis_matrix
+def _is_graph(surface: BSplineSurface) -> bool:
+    """Poles at the Greville abscissae in x and y: then ``x = u`` and ``y = v`` exactly, and the
+    area density is ``sqrt(1 + z_u^2 + z_v^2)`` from the heights alone (a third of the work)."""
+    from .surface import greville
 
-    bu0 = basis_matrix(surface.knots_u, surface.degree_u, u, 0)
-    bu1 = basis_matrix(surface.knots_u, surface.degree_u, u, 1)
-    bv0 = basis_matrix(surface.knots_v, surface.degree_v, v, 0)
-    bv1 = basis_matrix(surface.knots_v, surface.degree_v, v, 1)
+    gu = greville(surface.knots_u, surface.degree_u)
+    gv = greville(surface.knots_v, surface.degree_v)
     P = surface.poles
-    return {
-        "Su": np.einsum("ia,abk,jb->ijk", bu1, P, bv0, optimize=True),
-        "Sv": np.einsum("ia,abk,jb->ijk", bu0, P, bv1, optimize=True),
-    }
+    scale = max(float(np.abs(P[..., :2]).max()), 1.0)
+    return bool(
+        np.abs(P[..., 0] - gu[:, None]).max() <= 1e-12 * scale
+        and np.abs(P[..., 1] - gv[None, :]).max() <= 1e-12 * scale
+    )
+
+
+def _scattered_density(surface: BSplineSurface, u: np.ndarray, v: np.ndarray, graph: bool) -> np.ndarray:
+    """``|S_u x S_v|`` at scattered parameters (``scipy.interpolate.NdBSpline``)."""
+    if not graph:
+        return _area_density(surface, surface.derivatives(u, v, 1))
+    from scipy.interpolate import NdBSpline
+
+    spl = NdBSpline(
+        (surface.knots_u, surface.knots_v), surface.poles[..., 2], (surface.degree_u, surface.degree_v)
+    )
+    xi = np.column_stack([u, v])
+    zu, zv = spl(xi, nu=(1, 0)), spl(xi, nu=(0, 1))
+    return np.sqrt(1.0 + zu * zu + zv * zv)
+
+
+class _GridDensity:
+    """``|S_u x S_v|`` on grids ``U x V`` for one fixed ``U``: the u-side products are made once,
+    each block of ``V`` then costs one or three matrix products per derivative."""
+
+    def __init__(self, surface: BSplineSurface, U: np.ndarray):
+        from .surface import basis_matrix
+
+        self.s = surface
+        bu0 = basis_matrix(surface.knots_u, surface.degree_u, U, 0)
+        bu1 = basis_matrix(surface.knots_u, surface.degree_u, U, 1)
+        self.graph = _is_graph(surface)
+        comps = (2,) if self.graph else (0, 1, 2)
+        P = surface.poles
+        self.a0 = {k: bu0 @ P[..., k] for k in comps}  # (len(U), nv)
+        self.a1 = {k: bu1 @ P[..., k] for k in comps}
+
+    def __call__(self, V: np.ndarray) -> np.ndarray:
+        from .surface import basis_matrix
+
+        s = self.s
+        bv0 = basis_matrix(s.knots_v, s.degree_v, V, 0).T
+        bv1 = basis_matrix(s.knots_v, s.degree_v, V, 1).T
+        if self.graph:
+            zu, zv = self.a1[2] @ bv0, self.a0[2] @ bv1
+            return np.sqrt(1.0 + zu * zu + zv * zv)
+        su = np.stack([self.a1[k] @ bv0 for k in range(3)], axis=-1)
+        sv = np.stack([self.a0[k] @ bv1 for k in range(3)], axis=-1)
+        return _area_density(s, {"Su": su, "Sv": sv})
 
 
 def _breakpoints(knots, degree) -> np.ndarray:
@@ -242,7 +286,7 @@ def _breakpoints(knots, degree) -> np.ndarray:
     return np.unique(t[degree : len(t) - degree])
 
 
-def _column_table(surface: BSplineSurface, bu, bv, qu: int, qv: int, chunk: int = 200_000):
+def _column_table(surface: BSplineSurface, bu, bv, qu: int, qv: int, chunk: int = 1_000_000):
     """``C[i, j, k]`` = integral of the area density from u0 to ``bu[i]`` at v = the k-th
     Chebyshev node of v-span j; also the whole-domain area by a tensor rule."""
     xg, wg = np.polynomial.legendre.leggauss(qu)
@@ -255,10 +299,11 @@ def _column_table(surface: BSplineSurface, bu, bv, qu: int, qv: int, chunk: int 
     C = np.zeros((nsu + 1, nsv, qv))
     total = 0.0
     per = max(1, chunk // max(len(U) * qv, 1))
+    density = _GridDensity(surface, U)
     for j0 in range(0, nsv, per):
         j1 = min(nsv, j0 + per)
         V = (bv[j0:j1, None] + (xc[None, :] + 1) * 0.5 * hv[j0:j1, None]).ravel()
-        g = _area_density(surface, _grid_first_derivatives(surface, U, V))  # (len(U), len(V))
+        g = density(V)  # (len(U), len(V))
         span = (g * WU[:, None]).reshape(nsu, qu, -1).sum(axis=1)  # (nsu, len(V))
         cum = np.vstack([np.zeros((1, span.shape[1])), np.cumsum(span, axis=0)])
         C[:, j0:j1, :] = cum.reshape(nsu + 1, j1 - j0, qv)
@@ -310,6 +355,7 @@ def partition_areas(
     with threadpool_limits(limits=1):  # 3x faster than threaded BLAS on a shared 2-core machine
         C, xc, total = _column_table(surface, bu, bv, qu, qv)
     bw = _bary_weights(xc)
+    graph = _is_graph(surface)
     V, E = part.vertices, part.edges
     P, Q = V[E[:, 0]], V[E[:, 1]]
     D = Q - P
@@ -354,8 +400,7 @@ def partition_areas(
         a = bu[ci][:, None]
         s = a[..., None] + (xp[None, None, :] + 1) * 0.5 * (u - a)[..., None]  # (np, qe, qp)
         vv = np.broadcast_to(v[..., None], s.shape)
-        d = surface.derivatives(s.ravel(), vv.ravel(), 1)
-        g = _area_density(surface, d).reshape(s.shape)
+        g = _scattered_density(surface, s.ravel(), vv.ravel(), graph).reshape(s.shape)
         G = G + (g * wp[None, None, :]).sum(axis=-1) * 0.5 * (u - a)
         piece = (G * w).sum(axis=1) * D[own, 1]
         edge_int = np.bincount(own, piece, minlength=len(E))

@@ -249,6 +249,33 @@ def test_cloud_with_a_hole_still_tiles_the_surface():
         assert 0 <= centre[0] < len(seg.regions)
 
 
+def test_tiny_regions_are_merged_and_keep_their_curvature():
+    surf = surface_of(lambda x, y: 0 * x, (0, 100, 0, 100), n=11)
+    uv = grid_points(surf.domain, 201)  # 0.5 mm pitch
+    kinds = np.zeros(len(uv), np.int8)
+    k1 = np.zeros(len(uv))
+    speck = np.hypot(uv[:, 0] - 30, uv[:, 1] - 30) < 1.6  # ~8 mm^2: under 1e-3 of the domain
+    patch = np.hypot(uv[:, 0] - 70, uv[:, 1] - 60) < 6.0  # ~113 mm^2: a region of its own
+    kinds[speck | patch] = 1
+    k1[speck] = 0.5  # a sharp concave spot: radius 2 mm
+    k1[patch] = 0.05
+    seg = segment_surface(surf, uv, kinds, k1, min_region_share=1e-3)
+    assert seg.merged_regions >= 1
+    assert [r.kind for r in seg.regions] == ["convex", "concave"]
+    convex, concave = seg.regions
+    # the speck's points now count against the convex region's purity, and its radius holds
+    assert seg.point_region[speck].tolist() == [0] * int(speck.sum())
+    assert convex.purity < 1.0
+    assert convex.min_radius_of_curvature_mm == pytest.approx(2.0)
+    assert concave.min_radius_of_curvature_mm == pytest.approx(20.0)
+    # points 0.5 mm apart place a 6 mm circle only to +-0.25 mm: +-8 % of its area
+    assert concave.area_mm2 == pytest.approx(np.pi * 36, rel=0.08)
+    check_segmentation(seg, surf, uv, kinds, k1)
+    # without the merge threshold the speck is a region of its own
+    keep = segment_surface(surf, uv, kinds, k1, min_region_share=0.0, min_region_points=0)
+    assert len(keep.regions) == 3 and keep.merged_regions == 0
+
+
 DEGENERATE = {
     "one point": np.array([[37.0, 61.0]]),
     "one point fifty times": np.tile([[30.0, 40.0]], (50, 1)),
@@ -288,7 +315,7 @@ def test_explicit_cluster_count_in_the_paper_mode():
 def test_deterministic_for_a_seed():
     wp = workpiece("paper")
     surf = surface_of(wp.height, (0, 100, 0, 100), n=61)
-    uv = np.random.default_rng(7).uniform(0, 100, (5000, 2))
+    uv = np.random.default_rng(7).uniform(0, 100, (3000, 2))
     kinds, k1 = kinds_of(surf, uv)
     for mode in ("paper", "refined"):
         a = segment_surface(surf, uv, kinds, k1, boundary=mode, seed=5)

@@ -151,3 +151,17 @@ def test_kernel_failures_become_trim_errors(surf):
     with pytest.raises(TrimError) as info:
         build_trimmed_faces(surf, part.vertices, part.edges, bad, areas=False)
     assert info.value.__cause__ is not None
+
+
+def test_areas_of_a_surface_that_is_not_a_graph_of_its_parameters(surf):
+    # poles moved off the Greville abscissae: x != u, so partition_areas takes the general path
+    P = surf.poles.copy()
+    P[..., 0] += 0.8 * np.sin(P[..., 1] / 7.0)
+    P[..., 1] += 0.5 * np.cos(P[..., 0] / 9.0)
+    warped = BSplineSurface(surf.knots_u, surf.knots_v, 3, 3, P)
+    part = random_partition(9, seed=3)
+    tf = build_trimmed_faces(warped, part.vertices, part.edges, part.loops)
+    own, total = partition_areas(warped, part)
+    np.testing.assert_allclose(own, tf.areas_mm2, rtol=1e-7)
+    assert total == pytest.approx(face_area(tf.parent, tol=1e-12), rel=1e-10)
+    assert not np.allclose(own, partition_areas(surf, part)[0], rtol=1e-3)  # the warp matters
