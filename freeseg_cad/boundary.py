@@ -18,9 +18,10 @@ vertices closer than ``tol`` to one another are merged, and the ridges that coll
 dropped. Consecutive collinear edges between the same two regions are joined (the domain sides
 mostly), so a region's stretch of a side is one edge.
 
-Refined mode (beyond the paper) uses :func:`lattice_sites` (a near-regular triangular lattice whose
-cells are hexagons) and :func:`region_components` (connected components of the cell adjacency
-restricted to equal labels); see :mod:`freeseg_cad.regions`.
+Refined mode (beyond the paper): :func:`refined_sites` places sites in mirrored pairs across the
+boundaries between kinds, plus a coarse :func:`lattice_sites` fill, and :func:`region_components`
+merges the cells of one kind that touch (connected components of the cell adjacency restricted to
+equal labels); see :mod:`freeseg_cad.regions`.
 """
 
 from __future__ import annotations
@@ -540,13 +541,19 @@ def refined_sites(
     filled one) and smoothed (a Gaussian of ``smooth_cells`` cells on each kind's share), which
     removes single-point flicker. Wherever two neighbouring raster cells differ in kind, the
     boundary is placed where the two kinds' smoothed shares are equal (linear interpolation) with
-    its normal from their gradients. These boundary samples are thinned to about ``spacing_mm``
-    apart (no two closer than 0.7 of it), and each
-    one gets a *pair* of sites mirrored across the boundary at ``spacing_mm / 4``: the bisector of
-    a pair is the boundary's tangent there, so the ridges between differently-kinded cells trace the
-    boundary as a polyline with vertices about ``spacing_mm`` apart (the paper's plain Voronoi cuts
-    straight across it). Interior sites on a triangular lattice ``interior_factor`` times coarser,
-    kept only farther than ``spacing_mm`` from every boundary sample, fill the rest.
+    its normal from their gradients. These boundary samples are thinned to ``spacing_mm`` apart
+    where the boundary bends sharply and up to ``max_spacing_factor`` times that where it is nearly
+    straight, the normals are re-estimated from the chord between each kept sample's neighbours
+    along the boundary (:func:`_chord_normals`), and each sample gets a *pair* of sites mirrored
+    across the boundary at a quarter of its spacing: the bisector of a pair is the boundary's
+    tangent there, so the ridges between differently-kinded cells trace the boundary as a polyline
+    (the paper's plain Voronoi cuts straight across it). Interior sites on a triangular lattice
+    ``interior_factor`` times coarser than ``spacing_mm``, kept only where no boundary sample is
+    nearer than its own spacing, fill the rest.
+
+    Measured (``benchmarks/bench_segmentation.py``, 1e6 points, spacing 1 mm): 800-1250 boundary
+    edges and point purity 0.998-0.999 on the workpieces; a fixed 1 mm spacing gave 1300-1850 edges
+    for 0.998-0.9993, the gradient normals instead of the chord ones 0.0005 less purity.
 
     Parameters
     ----------
@@ -556,7 +563,8 @@ def refined_sites(
         Kind codes.
     domain : (u0, u1, v0, v1)
     spacing_mm : float
-        Spacing of the boundary samples and of the interior lattice.
+        Finest spacing of the boundary samples; the interior lattice is ``interior_factor`` times
+        coarser.
     raster_mm : float
         Raster cell size (about the point spacing or coarser).
     n_kinds : int

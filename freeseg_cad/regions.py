@@ -33,8 +33,17 @@ OpenCascade's precise ``BRepGProp`` integration costs a few ms per edge of a tri
 for the ~1400 edges of a refined segmentation of ``paper``), so the areas are integrated here
 instead (:func:`partition_areas`): Green's theorem turns each region's surface area into a line
 integral over its straight boundary edges, with the inner integral tabulated per knot span. It
-agrees with ``BRepGProp`` at tolerance 1e-9 to about 1e-10 (``tests/test_regions.py``), which is
-what ``check_outdir.py invariants`` compares against, and takes well under a second.
+agrees with ``BRepGProp`` at tolerance 1e-12 to ~1e-12 and at its usual 1e-9 (what
+``check_outdir.py invariants`` uses, which allows 1e-6) to ~1e-8, the accuracy of ``BRepGProp``
+itself there (``tests/test_trim.py``, ``tests/test_regions.py``); 0.2-0.5 s for a 200 x 200-span
+surface.
+
+Timings
+-------
+``Segmentation.timings_s`` has ``cluster``, ``sites``, ``locate`` (Voronoi diagram and the
+nearest site of every point), ``boundary`` (regions and their loops), ``trim`` (OpenCascade
+faces, including importing ``cadquery`` the first time, ~3 s) and ``areas``.
+``benchmarks/bench_segmentation.py`` prints them at 1e4-1e6 points.
 """
 
 from __future__ import annotations
@@ -587,6 +596,8 @@ def segment_surface(
 
     if boundary not in BOUNDARY_MODES:
         raise ValueError(f"boundary must be one of {BOUNDARY_MODES}, got {boundary!r}")
+    if spacing_mm is not None and not (np.isfinite(spacing_mm) and spacing_mm > 0):
+        raise ValueError(f"spacing_mm must be a positive length, got {spacing_mm!r}")
     uv, kinds, k1 = _check_inputs(surface, uv, kinds, k1)
     n = len(uv)
     domain = surface.domain
