@@ -67,6 +67,10 @@ BOUNDARY_MODES = ("refined", "paper")
 #: are round-off of a plane (a fitted flat plate gives k1 ~ 1e-15), not concave curvature.
 FLAT_K = 1e-9
 
+#: Refined mode: the clustering is reported but does not shape the regions, so it runs on at most
+#: this many points per kind (at 1e6 points, 0.3 s instead of ~1 s for 20000).
+REPORT_SAMPLES = 4000
+
 
 @dataclass(frozen=True, eq=False)
 class Region:
@@ -566,7 +570,8 @@ def segment_surface(
     seed : int
         Seeds the sub-sampling and the FCM initialisation: equal seeds, equal results.
     max_samples : int
-        Most points clustered per kind.
+        Most points clustered per kind (refined mode: at most :data:`REPORT_SAMPLES`, since its
+        clusters are only reported).
     progress : callable, optional
         ``progress(message)`` at the start of each stage (the project's protocol,
         :mod:`freeseg_cad.progress`).
@@ -608,14 +613,15 @@ def segment_surface(
 
     t = time.perf_counter()
     say("segmentation: fuzzy c-means per kind")
+    paper = boundary == "paper"
     cs: ClusterSites = cluster_kinds(
         uv,
         kinds,
         domain,
         clusters=clusters,
         seed=seed,
-        max_samples=max_samples,
-        cover_patches=boundary == "paper",
+        max_samples=max_samples if paper else min(max_samples, REPORT_SAMPLES),
+        cover_patches=paper,
     )
     timings["cluster"] = time.perf_counter() - t
 
