@@ -356,3 +356,36 @@ def test_bad_requests(peaks):
         plan_cam(surf, tight, locate, toolpaths=False)
     with pytest.raises(ValueError, match="locate"):
         plan_cam(surf, regions, lambda xy: np.full(len(xy), len(regions)), toolpaths=False)
+
+
+def test_when_segmenting_cannot_win_the_plan_is_one_raster():
+    from freeseg_cad.cam.compare import whole_instead
+
+    c = {
+        "whole": {
+            "tool_diameter_mm": 2.0,
+            "tool_id": "D2",
+            "length_mm": 100.0,
+            "time_s": 50.0,
+            "motion_time_s": 47.0,
+            "cutting_mm": 95.0,
+            "tool_changes": 1,
+        },
+        "segmented": {
+            "length_mm": 104.0,
+            "time_s": 53.0,
+            "motion_time_s": 49.0,
+            "cutting_mm": 96.0,
+            "transfer_mm": 1.0,
+            "transfer_s": 1.0,
+            "tool_changes": 1,
+            "order": ["R01", "R02"],
+        },
+        "path_reduction": -0.04,
+        "time_reduction": -0.06,
+    }
+    w = whole_instead(c)
+    assert w["segmented"]["time_s"] == w["whole"]["time_s"] == 50.0
+    assert w["segmented"]["length_mm"] == 100.0 and w["segmented"]["plan"] == "whole-surface raster"
+    assert w["time_reduction"] == 0.0 == 1 - w["segmented"]["time_s"] / w["whole"]["time_s"]
+    assert w["segmented_by_region"] == c["segmented"] and "3.0 s" in w["note"]

@@ -22,6 +22,7 @@ import numpy as np
 from ..constants import KINDS
 from ..errors import CamError, InputError
 from ..surface import BSplineSurface
+from .compare import compare_plans, whole_instead
 from .formulas import (
     RegionLike,
     cross_curvature,
@@ -518,7 +519,11 @@ def plan_cam(
         (the paper's rule).
     never_slower : bool
         With ``choice="fastest"``: if the segmented plan is slower than the whole surface, regions
-        fall back to the whole-surface tool where that is faster (their real paths compared).
+        fall back to the whole-surface tool where that is faster (their real paths compared); if
+        it still is (the same tool everywhere, so only the per-region links and retracts differ),
+        the plan recommended is the whole-surface raster: ``comparison["segmented"]`` is then
+        the whole raster's figures (``"plan": "whole-surface raster"``, reductions 0), the
+        per-region sum stays under ``comparison["segmented_by_region"]`` with a ``note``.
     threads : int
         opencamlib threads.
     analysis_pitch_mm : float, optional
@@ -759,7 +764,7 @@ def plan_cam(
     say(f"cam: whole tool path {whole_tp['length_mm']:.0f} mm, {whole_tp['time_s']:.1f} s")
     labels = [choice] * len(regions)
 
-    comparison = _compare(regions, chosen, results, whole_best, whole_prog, whole_tp, mach)
+    comparison = compare_plans(regions, chosen, results, whole_best, whole_tp, mach)
     if (
         choice == "fastest"
         and never_slower
@@ -773,7 +778,10 @@ def plan_cam(
             res = real(r.id, alt, an.labels == k, locate_in(k))
             if res[1]["time_s"] < results[k][1]["time_s"]:
                 chosen[k], results[k], labels[k] = alt, res, "whole-tool fallback"
-        comparison = _compare(regions, chosen, results, whole_best, whole_prog, whole_tp, mach)
+        comparison = compare_plans(regions, chosen, results, whole_best, whole_tp, mach)
+        if comparison["segmented"]["time_s"] > comparison["whole"]["time_s"]:
+            comparison = whole_instead(comparison)
+            say(f"cam: {comparison['note']}")
     plans = []
     for k, (r, c) in enumerate(zip(regions, chosen, strict=True)):
         prog, tp = results[k]
@@ -789,56 +797,3 @@ def plan_cam(
         "mesh": mesh,
     }
     return CamPlan(tuple(plans), whole, comparison, lib, mach, h, info)
-
-
-def _compare(regions, chosen, results, whole_best, whole_prog, whole_tp, mach: Machine) -> dict:
-    """Whole vs segmented: motion + transfers between region programs + tool changes."""
-    # machining order: by tool (largest first), then nearest next program
-    order = sorted(range(len(regions)), key=lambda k: (-chosen[k].tool.diameter_mm, chosen[k].tool.id, k))
-    groups: dict[str, list[int]] = {}
-    for k in order:
-        groups.setdefault(chosen[k].tool.id, []).append(k)
-    seq: list[int] = []
-    cur = None
-    for ks in groups.values():
-        ks = [k for k in ks if len(results[k][0].xyz)]
-        while ks:
-            if cur is None:
-                nxt = ks[0]
-            else:
-                nxt = min(ks, key=lambda k: float(np.linalg.norm(results[k][0].xyz[0] - cur)))
-            ks.remove(nxt)
-            seq.append(nxt)
-            cur = results[nxt][0].xyz[-1]
-    transfer = 0.0
-    for a, b in zip(seq[:-1], seq[1:], strict=True):
-        transfer += float(np.linalg.norm(results[b][0].xyz[0] - results[a][0].xyz[-1]))
-    transfer_s = transfer / mach.rapid_mm_min * 60.0
-    n_tools = len({chosen[k].tool.id for k in seq}) or 1
-    motion = sum(results[k][1]["time_s"] for k in range(len(regions)))
-    length = sum(results[k][1]["length_mm"] for k in range(len(regions))) + transfer
-    seg_time = motion + transfer_s + n_tools * mach.tool_change_s
-    whole_time = whole_tp["time_s"] + mach.tool_change_s
-    return {
-        "whole": {
-            "tool_diameter_mm": float(whole_best.tool.diameter_mm),
-            "tool_id": whole_best.tool.id,
-            "length_mm": float(whole_tp["length_mm"]),
-            "time_s": float(whole_time),
-            "motion_time_s": float(whole_tp["time_s"]),
-            "cutting_mm": float(whole_tp["cutting_mm"]),
-            "tool_changes": 1,
-        },
-        "segmented": {
-            "length_mm": float(length),
-            "time_s": float(seg_time),
-            "motion_time_s": float(motion),
-            "cutting_mm": float(sum(results[k][1]["cutting_mm"] for k in range(len(regions)))),
-            "transfer_mm": float(transfer),
-            "transfer_s": float(transfer_s),
-            "tool_changes": int(n_tools),
-            "order": [regions[k].id for k in seq],
-        },
-        "path_reduction": float(1.0 - length / whole_tp["length_mm"]) if whole_tp["length_mm"] > 0 else 0.0,
-        "time_reduction": float(1.0 - seg_time / whole_time) if whole_time > 0 else 0.0,
-    }
