@@ -16,7 +16,7 @@ __all__ = ["main"]
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2 (argparse would print the usage first)
-        sys.stderr.write(f"freeseg: error: {message} (see freeseg {self.prog.split()[-1]} --help)\n")
+        sys.stderr.write(f"freeseg: error: {message} (see {self.prog} --help)\n")
         raise SystemExit(2)
 
 

@@ -195,6 +195,7 @@ def _clamped_surface(ku, kv, C) -> BSplineSurface:
 
 
 SCATTER_SPACING = 1.5
+SCREEN_SMOOTHING = 1.0  # relative smoothing of the fit that screens for probe misfires
 EM_RELAX = 1.5
 BORDER_WEIGHT = 30.0
 BORDER_SPANS = 3.0
@@ -280,13 +281,21 @@ def _fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None
                 return C, F
         return C, F
 
-    C, F = converge(Zw, used)
-    # probe misfires: isolated spikes of the converged residual; leave them out and refit
-    r = np.where(used, Z - F, 0.0)
-    sig = 1.4826 * np.median(np.abs(r[used]))
-    out = used & _isolated_spikes(r, max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
-    if out.any():
-        used &= ~out
+    # probe misfires first, at a fixed moderate smoothing: GCV with the spikes in would follow them
+    mus[:] = [SCREEN_SMOOTHING, SCREEN_SMOOTHING] if opts.smoothing is None else mus
+    Zh = ax.W.T @ Z @ ay.W
+    F0 = ax.B @ (ax.T @ (ax.shrink(mus[0])[:, None] * Zh * ay.shrink(mus[1])[None, :]) @ ay.T.T) @ ay.B.T
+    r = Z - F0
+    sig = 1.4826 * np.median(np.abs(r))
+    out = _isolated_spikes(r, max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
+    thr = max(opts.outlier_sigma * sig, opts.outlier_floor_mm)
+    used &= ~out
+    mus[:] = [opts.smoothing, opts.smoothing]
+    # isolated missing nodes: the EM fill converges in a few sweeps (large holes go to the sparse solver)
+    C, F = converge(np.where(used, Z, F0), used)
+    back = out & (np.abs(Z - F) <= thr)  # a suspect the final surface explains is a point, not a misfire
+    if back.any():
+        used |= back
         C, F = converge(np.where(used, Z, F), used)
     mu_x, mu_y = mus
     outliers = np.zeros(0, dtype=np.int64)
@@ -310,20 +319,32 @@ def _fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None
 
 
 def _isolated_spikes(r: np.ndarray, thr: float) -> np.ndarray:
-    """Probe misfires on a grid: residuals over ``thr`` that also stand out from every neighbour.
+    """Probe misfires on a grid: residuals over ``thr`` and over 3x the median of the 8 neighbours.
 
-    A misfire is one point; an unresolved sharp feature (a pit narrower than the pitch) leaves a
-    patch of large residuals, which is the surface, not an outlier.
+    A misfire is one point (its neighbours' residuals are what the pull of the spike leaves); an
+    unresolved sharp feature (a pit narrower than the pitch) leaves a patch of large residuals,
+    which is the surface, not an outlier.
     """
     a = np.abs(r)
-    pad = np.pad(a, 1, mode="constant")
-    neigh = np.zeros_like(a)
+    pad = np.pad(a, 1, mode="edge")
     nx, ny = a.shape
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            if di or dj:
-                neigh = np.maximum(neigh, pad[1 + di : 1 + di + nx, 1 + dj : 1 + dj + ny])
-    return (a > thr) & (a > 2.0 * neigh)
+    neigh = np.stack([pad[1 + di : 1 + di + nx, 1 + dj : 1 + dj + ny]
+                      for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj])
+    return (a > thr) & (a > 3.0 * np.median(neigh, axis=0)) & (a >= neigh.max(axis=0))  # the spike, not its pull
+
+
+def _isolated_points(xy: np.ndarray, r: np.ndarray, thr: float) -> np.ndarray:
+    """:func:`_isolated_spikes` for points anywhere: over ``thr`` and 3x the median of the 8 nearest."""
+    from scipy.spatial import cKDTree
+
+    a = np.abs(r)
+    cand = np.flatnonzero(a > thr)
+    out = np.zeros(len(r), bool)
+    if cand.size:
+        _, nb = cKDTree(xy).query(xy[cand], k=9)
+        na = a[nb[:, 1:]]
+        out[cand] = (a[cand] > 3.0 * np.median(na, axis=1)) & (a[cand] >= na.max(axis=1))
+    return out
 
 
 def _gcv_grid(Zw, Zh, ax, ay, n_used):
@@ -358,17 +379,23 @@ def _design(x, knots):
     return BSpline.design_matrix(x, knots, 3).tocsr()
 
 
-def _fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None):
+def _fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None, *, grid: GridLayout | None = None,
+                   layout: str = "scattered"):
+    """Sparse penalised least squares on the points as they are (scattered clouds, grids with holes
+    or with probe misfires left out: exact for the points present, where EM filling was not)."""
     import scipy.sparse as sp
 
     x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
     n = len(x)
     x0, x1, y0, y1 = x.min(), x.max(), y.min(), y.max()
-    spacing = np.sqrt((x1 - x0) * (y1 - y0) / n)
-    # one knot span per ~1.5 mean spacings: scattered samples leave gaps a knot per sample would
-    # have to bridge, and the sparse solve costs grow with the square of the coefficients
-    sx_ = _spans_for(int(round((x1 - x0) / (SCATTER_SPACING * spacing))) + 1, opts)
-    sy_ = _spans_for(int(round((y1 - y0) / (SCATTER_SPACING * spacing))) + 1, opts)
+    if grid is not None:  # a knot per grid line, as on a complete grid
+        sx_, sy_ = _spans_for(grid.shape[0], opts), _spans_for(grid.shape[1], opts)
+    else:
+        # one knot span per ~1.5 mean spacings: scattered samples leave gaps a knot per sample would
+        # have to bridge, and the sparse solve costs grow with the square of the coefficients
+        spacing = np.sqrt((x1 - x0) * (y1 - y0) / n)
+        sx_ = _spans_for(int(round((x1 - x0) / (SCATTER_SPACING * spacing))) + 1, opts)
+        sy_ = _spans_for(int(round((y1 - y0) / (SCATTER_SPACING * spacing))) + 1, opts)
     ku, kv = _knots(x0, x1, sx_), _knots(y0, y1, sy_)
     Bu, Bv = _design(x, ku), _design(y, kv)
     mu_, mv_ = Bu.shape[1], Bv.shape[1]
@@ -431,11 +458,14 @@ def _fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None):
         mu = 10.0 ** (0.5 * (lo + hi))
         return mu, solve(mu, G_, rhs_)[0]
 
-    mu, c = search(G, rhs, A, z)
-    r = A @ c - z
+    # probe misfires first, at a fixed moderate smoothing (GCV with the spikes in would follow them)
+    c0, _ = solve(SCREEN_SMOOTHING if opts.smoothing is None else opts.smoothing, G, rhs)
+    r = A @ c0 - z
     sig = 1.4826 * np.median(np.abs(r))
-    out = np.abs(r) > max(opts.outlier_sigma * sig, opts.outlier_floor_mm)
-    if out.any():
+    out = _isolated_points(pts[:, :2], r, max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
+    if not out.any():
+        mu, c = search(G, rhs, A, z)
+    else:
         used = ~out
         Au = A[used]
         G = (Au.T @ Au).tocsc()
@@ -453,7 +483,7 @@ def _fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None):
     j = np.flatnonzero(used)[nb[:, 1]]
     mid = 0.5 * (pts[sub, :2] + pts[j, :2])
     between = np.abs(surf.height(mid[:, 0], mid[:, 1]) - 0.5 * (z[sub] + z[j]))
-    return surf, z_fit, np.flatnonzero(~used), float(between.max()), "scattered", (mu, mu)
+    return surf, z_fit, np.flatnonzero(~used), float(between.max()), layout, (mu, mu)
 
 
 def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progress=None) -> FitResult:
@@ -481,10 +511,15 @@ def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progre
     pts = np.asarray(points, float)
     grid = detect_grid(pts[:, :2])
     try:
-        if grid is not None:
-            surf, z_fit, outliers, between, layout, mus = _fit_grid(pts, grid, opts, progress)
-        else:
-            surf, z_fit, outliers, between, layout, mus = _fit_scattered(pts, opts, progress)
+        done = None
+        if grid is not None and len(pts) == grid.shape[0] * grid.shape[1]:
+            done = _fit_grid(pts, grid, opts, progress)  # None when misfires are found
+        if done is None and grid is not None:
+            layout = "grid" if len(pts) == grid.shape[0] * grid.shape[1] else "grid_with_holes"
+            done = _fit_scattered(pts, opts, progress, grid=grid, layout=layout)
+        if done is None:
+            done = _fit_scattered(pts, opts, progress)
+        surf, z_fit, outliers, between, layout, mus = done
     except np.linalg.LinAlgError as exc:
         raise FitError(f"the surface fit failed numerically ({exc}); the cloud may be too sparse or uneven") from exc
     used = np.ones(len(pts), bool)

@@ -184,6 +184,7 @@ def segment(
             raise InputError(f"--clusters {clusters}: give 'auto' or 1 to 200")
     if not (np.isfinite(scallop_mm) and 0.0005 <= scallop_mm <= 5.0):
         raise InputError(f"--scallop-mm {scallop_mm}: give a scallop height from 0.0005 to 5 mm")
+    cloud = _as_cloud(cloud)  # a bad cloud is reported before anything else is loaded
     from .cam import load_machine, load_tools
 
     tool_lib = load_tools(tools) if not hasattr(tools, "tools") else tools

@@ -189,11 +189,6 @@ def test_outdir_under_a_regular_file(tmp_path, good_cloud, capsys):
     assert debris(tmp_path) == []
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="export.check_outdir_target trusts os.access, which root passes; the "
-    "temporary folder then fails after the whole run (exit 1): see report",
-)
 def test_outdir_in_proc(tmp_path, good_cloud):
     """/proc accepts no new folders, not even from root: refused up front with exit code 2."""
     out = Path("/proc") / f"freeseg-test-{os.getpid()}"
