@@ -145,6 +145,9 @@ def table(name: str, plan, wall: float) -> None:
         f"  path reduction {c['path_reduction']:+.1%} (paper: simulation 12.18 %, experiment 12.28 %), "
         f"time reduction {c['time_reduction']:+.1%} (paper: 13.93 %, 12.56 %)"
     )
+    if "note" in c:
+        r = c["segmented_by_region"]
+        print(f"  {c['note']}; by region: {r['length_mm']:.0f} mm, {r['time_s']:.1f} s")
     for tid, ids in used.items():
         print(f"    {tid}: {' '.join(ids)}")
     by_kind: dict[str, list] = {}
