@@ -17,7 +17,12 @@ Boundary modes
     adjacency restricted to equal kind), so a region may be non-convex and have holes. Regions
     holding almost no points (fewer than ``min_region_points`` points or under
     ``min_region_share`` of the domain) are merged into the neighbour they share the longest
-    boundary with (preferring a neighbour of the same kind); their points then count as impure.
+    boundary with (preferring a neighbour of the same kind), and so are small, gently curved
+    regions (under ``harmless_share``, 1 %, of the domain, minimum concave radius over a quarter
+    of the part) next to a neighbour that already needs about as small a tool (its minimum
+    concave radius would shrink by 20 % at most): specks of a kind flickering on measurement
+    noise where the curvatures are small go, a small sharp pit stays. Merged points count as
+    impure.
     Purity ~0.985-0.999 on the four workpieces. The fuzzy c-means clustering still runs and is
     reported (``cluster_report``, ``cluster_sites_uv``) but does not move the boundaries: merging
     same-kind cells is what the machining wants (one tool and path set per connected patch of a
@@ -66,6 +71,10 @@ BOUNDARY_MODES = ("refined", "paper")
 #: Curvatures (1/mm) at or under this count as flat for the minimum radius: radii beyond 1e9 mm
 #: are round-off of a plane (a fitted flat plate gives k1 ~ 1e-15), not concave curvature.
 FLAT_K = 1e-9
+
+#: Refined mode: a small region counts as gently curved (mergeable when harmless) where its
+#: minimum concave radius is at least this times the longer side of the domain.
+GENTLE_RADIUS_FACTOR = 0.25
 
 #: Refined mode: the clustering is reported but does not shape the regions, so it runs on at most
 #: this many points per kind (at 1e6 points, 0.3 s instead of ~1 s for 20000).
@@ -488,12 +497,40 @@ def _check_inputs(surface, uv, kinds, k1):
     return uv, kinds.astype(np.int8), k1
 
 
-def _absorb_tiny(graph, comp, comp_kind, point_site, *, min_points, min_area):
-    """Merge components with fewer than ``min_points`` points or a uv area under ``min_area`` into
-    the neighbour with the longest shared boundary (a same-kind neighbour first), smallest first."""
+def _absorb_small(
+    graph,
+    comp,
+    comp_kind,
+    point_site,
+    kpos,
+    *,
+    min_points,
+    min_area,
+    harmless_area,
+    gentle_k,
+    radius_ratio=1.25,
+):
+    """Merge regions that hold almost nothing into a neighbour (refined mode).
+
+    Two kinds of candidates, smallest first, a few at a time (merges change the neighbours):
+
+    - *tiny*: fewer than ``min_points`` points or a uv area under ``min_area``; merged into the
+      neighbour with the longest shared boundary, one of the same kind first;
+    - *harmless*: a uv area under ``harmless_area``, gently curved (its largest concave curvature
+      at most ``gentle_k``) and next to a neighbour whose minimum concave radius would shrink by
+      ``radius_ratio`` at most: merging then asks no (much) smaller tool of anyone. Specks of a
+      kind flickering on measurement noise (where the curvatures are small: near parabolic lines
+      and planar areas) disappear; small sharply curved features (a pit, the lobes round a saddle)
+      stay regions. Into such a neighbour of the same kind first, then the longest shared
+      boundary.
+
+    Returns the new component labels (0..r-1), their kinds and the number of merges.
+    """
     comp = comp.copy()
     cell_area = graph.cell_areas()
     pts_per_site = np.bincount(point_site, minlength=graph.n_sites)
+    site_k = np.zeros(graph.n_sites)
+    np.maximum.at(site_k, point_site, kpos)
     ridges = graph.adjacency()
     rlen = graph.ridge_lengths()[graph.ridge_sites[:, 1] >= 0]
     kind = dict(enumerate(comp_kind.tolist()))
@@ -506,33 +543,41 @@ def _absorb_tiny(graph, comp, comp_kind, point_site, *, min_points, min_area):
             return comp, kinds_now, merged
         area = np.bincount(comp, cell_area, minlength=ncomp)
         pts = np.bincount(comp, pts_per_site, minlength=ncomp)
-        tiny = np.flatnonzero((pts < min_points) | (area < min_area))
-        if len(tiny) == 0:
+        kmax = np.zeros(ncomp)
+        np.maximum.at(kmax, comp, site_k)
+        tiny = (pts < min_points) | (area < min_area)
+        small = (area < harmless_area) & (kmax <= gentle_k)
+        cand = np.flatnonzero(tiny | small)
+        if len(cand) == 0:
             return comp, kinds_now, merged
         a, b = comp[ridges[:, 0]], comp[ridges[:, 1]]
         cross = a != b
         a, b, ln = a[cross], b[cross], rlen[cross]
-        # handle the smallest tiny component; then recompute (merges change the neighbours)
-        order = tiny[np.lexsort((tiny, area[tiny]))]
-        done = set()
+        order = cand[np.lexsort((cand, area[cand]))]
+        done: set[int] = set()
+        changed = False
         for c in order.tolist():
             if c in done:
                 continue
             sel_a, sel_b = a == c, b == c
             nb = np.concatenate([b[sel_a], a[sel_b]])
-            if len(nb) == 0:
+            if len(nb) == 0 or done.intersection(nb.tolist()):
                 continue
-            nl = np.concatenate([ln[sel_a], ln[sel_b]])
-            if done.intersection(nb.tolist()):
-                continue
-            shared = np.bincount(nb, nl, minlength=ncomp)
-            cand = np.flatnonzero(shared > 0)
-            same = cand[kinds_now[cand] == kinds_now[c]]
-            pool = same if len(same) else cand
+            shared = np.bincount(nb, np.concatenate([ln[sel_a], ln[sel_b]]), minlength=ncomp)
+            pool = np.flatnonzero(shared > 0)
+            if not tiny[c]:
+                pool = pool[kmax[pool] * radius_ratio >= kmax[c]]
+                if len(pool) == 0:
+                    continue
+            same = pool[kinds_now[pool] == kinds_now[c]]
+            pool = same if len(same) else pool
             target = int(pool[np.argmax(shared[pool])])
             comp[comp == c] = target
             done.update((c, target))
             merged += 1
+            changed = True
+        if not changed:
+            return comp, kinds_now, merged
         kind = {i: int(kinds_now[i]) for i in range(ncomp)}
 
 
@@ -550,6 +595,7 @@ def segment_surface(
     spacing_mm: float | None = None,
     min_region_points: int = 8,
     min_region_share: float = 2.5e-4,
+    harmless_share: float = 0.01,
 ) -> Segmentation:
     """Segment the fitted surface into regions of one kind each, as trimmed faces.
 
@@ -581,6 +627,12 @@ def segment_surface(
     min_region_points, min_region_share : int, float
         Refined mode: regions with fewer points or a smaller share of the domain's (u, v) area are
         merged into a neighbour.
+    harmless_share : float
+        Refined mode: gently curved regions (minimum concave radius at least
+        :data:`GENTLE_RADIUS_FACTOR` times the longer domain side, or none) under this share of
+        the domain's (u, v) area are merged into a neighbour whose minimum concave radius shrinks
+        by 20 % at most (see :func:`_absorb_small`): such a merge asks no (much) smaller tool of
+        anyone. 0 turns it off.
 
     Returns
     -------
@@ -652,13 +704,16 @@ def segment_surface(
         comp = region_components(m, graph.adjacency(), skind)
         comp_kind = np.zeros(comp.max() + 1, np.int64)
         comp_kind[comp] = skind
-        comp, comp_kind, merged = _absorb_tiny(
+        comp, comp_kind, merged = _absorb_small(
             graph,
             comp,
             comp_kind,
             point_site,
+            np.where(k1 > FLAT_K, k1, 0.0),
             min_points=min_region_points,
             min_area=min_region_share * (u1 - u0) * (v1 - v0),
+            harmless_area=harmless_share * (u1 - u0) * (v1 - v0),
+            gentle_k=1.0 / (GENTLE_RADIUS_FACTOR * size),
         )
     part0 = partition(graph, comp)
     # stable region order: kind, then centroid v, then u

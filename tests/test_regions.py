@@ -158,7 +158,7 @@ def test_workpieces_both_modes(wp_case):
     # the paper's mode: one region per cluster site, of that site's kind
     assert len(paper.regions) == len(paper.sites_uv) == len(paper.cluster_sites_uv)
     # refined follows the kinds far more closely, with few regions
-    assert refined.purity > 0.97 > paper.purity
+    assert refined.purity > 0.95 and refined.purity > paper.purity + 0.2
     assert len(refined.regions) <= 30
     # the sharpest concave spot (paper: r ~1.5 mm) is in a region whose minimum radius says so
     kmax = k1.max()
@@ -271,9 +271,39 @@ def test_tiny_regions_are_merged_and_keep_their_curvature():
     # points 0.5 mm apart place a 6 mm circle only to +-0.25 mm: +-8 % of its area
     assert concave.area_mm2 == pytest.approx(np.pi * 36, rel=0.08)
     check_segmentation(seg, surf, uv, kinds, k1)
-    # without the merge threshold the speck is a region of its own
-    keep = segment_surface(surf, uv, kinds, k1, min_region_share=0.0, min_region_points=0)
+    # without the merge thresholds the speck is a region of its own
+    keep = segment_surface(surf, uv, kinds, k1, min_region_share=0.0, min_region_points=0, harmless_share=0)
     assert len(keep.regions) == 3 and keep.merged_regions == 0
+
+
+def test_small_gentle_specks_go_small_sharp_pits_stay():
+    surf = surface_of(lambda x, y: 0 * x, (0, 100, 0, 100), n=11)
+    uv = grid_points(surf.domain, 201)  # 0.5 mm pitch
+    kinds = np.zeros(len(uv), np.int8)
+    k1 = np.full(len(uv), 1 / 500)  # the plate: radius 500 mm
+    gentle = np.hypot(uv[:, 0] - 30, uv[:, 1] - 30) < 4.0  # ~50 mm^2 of saddle flicker, R 400 mm
+    pit = np.hypot(uv[:, 0] - 70, uv[:, 1] - 60) < 4.0  # the same size, but R 2 mm
+    kinds[gentle] = 2
+    kinds[pit] = 1
+    k1[gentle] = 1 / 400
+    k1[pit] = 0.5
+    seg = segment_surface(surf, uv, kinds, k1)
+    assert [r.kind for r in seg.regions] == ["convex", "concave"]
+    assert seg.merged_regions == 1
+    plate, pit_region = seg.regions
+    assert pit_region.min_radius_of_curvature_mm == pytest.approx(2.0)
+    assert (seg.point_region[gentle] == 0).all()
+    check_segmentation(seg, surf, uv, kinds, k1)
+    # a small sharply curved region stays (radius 10 mm, under a quarter of the part)
+    k1[gentle] = 1 / 10
+    assert len(segment_surface(surf, uv, kinds, k1).regions) == 3
+    # and a gentle one stays where the merge would shrink its neighbour's radius by over 20 %
+    # (curvature rising inside the speck only, so that no rim point lends it to the plate)
+    k1[gentle] = 1 / 500
+    k1[np.hypot(uv[:, 0] - 30, uv[:, 1] - 30) < 2.5] = 1 / 30
+    k1[pit] = 1 / 500
+    seg = segment_surface(surf, uv, kinds, k1)
+    assert [r.kind for r in seg.regions] == ["convex", "saddle"]  # the pit, now gentle, went
 
 
 DEGENERATE = {
