@@ -17,11 +17,12 @@ Boundary modes
     adjacency restricted to equal kind), so a region may be non-convex and have holes. Regions
     holding almost no points (fewer than ``min_region_points`` points or under
     ``min_region_share`` of the domain) are merged into the neighbour they share the longest
-    boundary with (preferring a neighbour of the same kind), and so are small, gently curved
-    regions (under ``harmless_share``, 1 %, of the domain, minimum concave radius over a quarter
-    of the part) next to a neighbour that already needs about as small a tool (its minimum
-    concave radius would shrink by 20 % at most): specks of a kind flickering on measurement
-    noise where the curvatures are small go, a small sharp pit stays. Merged points count as
+    boundary with (preferring a neighbour of the same kind), and so are small, gently curved,
+    impure regions (under ``harmless_share``, 1 %, of the domain, minimum concave radius over a
+    quarter of the part, purity under 0.9) next to a neighbour that already needs about as small a
+    tool (its minimum concave radius would shrink by 20 % at most): specks of a kind flickering on
+    measurement noise where the curvatures are small go (a 40 mm ``bumps`` cloud at 0.4 mm pitch:
+    23 regions -> 9), a small sharp pit or a clean small patch stays. Merged points count as
     impure.
     Purity ~0.985-0.999 on the four workpieces. The fuzzy c-means clustering still runs and is
     reported (``cluster_report``, ``cluster_sites_uv``) but does not move the boundaries: merging
@@ -502,6 +503,7 @@ def _absorb_small(
     comp,
     comp_kind,
     point_site,
+    point_kind,
     kpos,
     *,
     min_points,
@@ -509,6 +511,7 @@ def _absorb_small(
     harmless_area,
     gentle_k,
     radius_ratio=1.25,
+    max_purity=0.9,
 ):
     """Merge regions that hold almost nothing into a neighbour (refined mode).
 
@@ -517,10 +520,11 @@ def _absorb_small(
     - *tiny*: fewer than ``min_points`` points or a uv area under ``min_area``; merged into the
       neighbour with the longest shared boundary, one of the same kind first;
     - *harmless*: a uv area under ``harmless_area``, gently curved (its largest concave curvature
-      at most ``gentle_k``) and next to a neighbour whose minimum concave radius would shrink by
-      ``radius_ratio`` at most: merging then asks no (much) smaller tool of anyone. Specks of a
-      kind flickering on measurement noise (where the curvatures are small: near parabolic lines
-      and planar areas) disappear; small sharply curved features (a pit, the lobes round a saddle)
+      at most ``gentle_k``), impure (under ``max_purity`` of its points of its kind) and next to a
+      neighbour whose minimum concave radius would shrink by ``radius_ratio`` at most: merging
+      then asks no (much) smaller tool of anyone. Specks of a kind flickering on measurement
+      noise (where the curvatures are small: near parabolic lines and planar areas) disappear;
+      small sharply curved features (a pit) and small clean patches (the lobes round a saddle)
       stay regions. Into such a neighbour of the same kind first, then the longest shared
       boundary.
 
@@ -530,6 +534,9 @@ def _absorb_small(
     cell_area = graph.cell_areas()
     pts_per_site = np.bincount(point_site, minlength=graph.n_sites)
     site_k = np.zeros(graph.n_sites)
+    # points whose own kind is their site's: the purity of a component, as labels change
+    site_kind = comp_kind[comp]
+    own_per_site = np.bincount(point_site, point_kind == site_kind[point_site], minlength=graph.n_sites)
     np.maximum.at(site_k, point_site, kpos)
     ridges = graph.adjacency()
     rlen = graph.ridge_lengths()[graph.ridge_sites[:, 1] >= 0]
@@ -546,7 +553,9 @@ def _absorb_small(
         kmax = np.zeros(ncomp)
         np.maximum.at(kmax, comp, site_k)
         tiny = (pts < min_points) | (area < min_area)
-        small = (area < harmless_area) & (kmax <= gentle_k)
+        own = np.bincount(comp, own_per_site, minlength=ncomp)
+        purity = np.where(pts > 0, own / np.maximum(pts, 1), 1.0)
+        small = (area < harmless_area) & (kmax <= gentle_k) & (purity < max_purity)
         cand = np.flatnonzero(tiny | small)
         if len(cand) == 0:
             return comp, kinds_now, merged
@@ -628,11 +637,11 @@ def segment_surface(
         Refined mode: regions with fewer points or a smaller share of the domain's (u, v) area are
         merged into a neighbour.
     harmless_share : float
-        Refined mode: gently curved regions (minimum concave radius at least
-        :data:`GENTLE_RADIUS_FACTOR` times the longer domain side, or none) under this share of
-        the domain's (u, v) area are merged into a neighbour whose minimum concave radius shrinks
-        by 20 % at most (see :func:`_absorb_small`): such a merge asks no (much) smaller tool of
-        anyone. 0 turns it off.
+        Refined mode: gently curved (minimum concave radius at least
+        :data:`GENTLE_RADIUS_FACTOR` times the longer domain side, or none), impure (purity under
+        0.9) regions under this share of the domain's (u, v) area are merged into a neighbour whose
+        minimum concave radius shrinks by 20 % at most (see :func:`_absorb_small`): such a merge
+        asks no (much) smaller tool of anyone. 0 turns it off.
 
     Returns
     -------
@@ -709,6 +718,7 @@ def segment_surface(
             comp,
             comp_kind,
             point_site,
+            kinds,
             np.where(k1 > FLAT_K, k1, 0.0),
             min_points=min_region_points,
             min_area=min_region_share * (u1 - u0) * (v1 - v0),

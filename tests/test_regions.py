@@ -283,13 +283,14 @@ def test_small_gentle_specks_go_small_sharp_pits_stay():
     k1 = np.full(len(uv), 1 / 500)  # the plate: radius 500 mm
     gentle = np.hypot(uv[:, 0] - 30, uv[:, 1] - 30) < 4.0  # ~50 mm^2 of saddle flicker, R 400 mm
     pit = np.hypot(uv[:, 0] - 70, uv[:, 1] - 60) < 4.0  # the same size, but R 2 mm
-    kinds[gentle] = 2
+    flicker = np.random.default_rng(0).random(len(uv)) < 0.7  # 70 % saddle, 30 % convex
+    kinds[gentle & flicker] = 2
     kinds[pit] = 1
     k1[gentle] = 1 / 400
     k1[pit] = 0.5
     seg = segment_surface(surf, uv, kinds, k1)
     assert [r.kind for r in seg.regions] == ["convex", "concave"]
-    assert seg.merged_regions == 1
+    assert seg.merged_regions >= 1
     plate, pit_region = seg.regions
     assert pit_region.min_radius_of_curvature_mm == pytest.approx(2.0)
     assert (seg.point_region[gentle] == 0).all()
@@ -297,13 +298,18 @@ def test_small_gentle_specks_go_small_sharp_pits_stay():
     # a small sharply curved region stays (radius 10 mm, under a quarter of the part)
     k1[gentle] = 1 / 10
     assert len(segment_surface(surf, uv, kinds, k1).regions) == 3
+    # and so does a clean (pure) one, however gentle
+    k1[gentle] = 1 / 400
+    clean = kinds.copy()
+    clean[gentle] = 2
+    assert len(segment_surface(surf, uv, clean, k1).regions) == 3
     # and a gentle one stays where the merge would shrink its neighbour's radius by over 20 %
     # (curvature rising inside the speck only, so that no rim point lends it to the plate)
     k1[gentle] = 1 / 500
     k1[np.hypot(uv[:, 0] - 30, uv[:, 1] - 30) < 2.5] = 1 / 30
     k1[pit] = 1 / 500
     seg = segment_surface(surf, uv, kinds, k1)
-    assert [r.kind for r in seg.regions] == ["convex", "saddle"]  # the pit, now gentle, went
+    assert [r.kind for r in seg.regions] == ["convex", "concave", "saddle"]
 
 
 DEGENERATE = {
