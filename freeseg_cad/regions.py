@@ -602,8 +602,8 @@ def segment_surface(
     max_samples: int = 20000,
     progress: Callable[[str], None] | None = None,
     spacing_mm: float | None = None,
-    min_region_points: int = 8,
-    min_region_share: float = 2.5e-4,
+    min_region_points: int = 10,
+    min_region_share: float = 5e-4,
     harmless_share: float = 0.01,
 ) -> Segmentation:
     """Segment the fitted surface into regions of one kind each, as trimmed faces.
@@ -634,7 +634,8 @@ def segment_surface(
         Refined mode: spacing of the boundary samples (default: the longer domain side / 100, at
         least twice the raster cell, which is ~1.5 point spacings).
     min_region_points, min_region_share : int, float
-        Refined mode: regions with fewer points or a smaller share of the domain's (u, v) area are
+        Refined mode: regions with fewer points (10) or a smaller share of the domain's (u, v) area
+        (5e-4: 5 mm² of a 100 mm part, a sixth of the ``paper`` workpiece's sharpest pit) are
         merged into a neighbour.
     harmless_share : float
         Refined mode: gently curved (minimum concave radius at least
