@@ -6,10 +6,11 @@
 Part 1 times ``freeseg_cad.regions.segment_surface`` stage by stage at each size (a square grid of
 points on the workpiece, 100 x 100 mm) in both boundary modes. Part 2 compares the modes on the four
 workpieces at 1e5 points: regions, edges, point-weighted purity and the smallest region purity.
-
-The surfaces are cubic interpolating splines of the exact heights on a 201 x 201 grid (the same
-B-spline basis the fitter produces; the fitter itself is benchmarked elsewhere) and the kinds and
-k1 come from that surface's own curvature, as in the pipeline. Figures are printed, never asserted.
+There the surfaces are cubic interpolating splines of the exact heights on a 201 x 201 grid (the
+same B-spline basis the fitter produces) and the kinds and k1 come from that surface's own
+curvature. Part 3 does the same on measured-like clouds (``sample_points``: 3.5 um of noise) through
+the pipeline's own fit and classification (``freeseg_cad.analyse``), and also scores the regions
+against the exact kinds of the workpiece. Figures are printed, never asserted.
 """
 
 from __future__ import annotations
@@ -58,6 +59,9 @@ def main() -> None:
     ap.add_argument("--workpiece", default="paper", choices=WORKPIECES)
     ap.add_argument("--skip-modes", action="store_true", help="only part 1")
     ap.add_argument("--compare-size", type=float, default=1e5)
+    ap.add_argument(
+        "--measured-pitch", nargs="*", type=float, default=[1.0, 0.316], help="part 3 pitches, mm"
+    )
     args = ap.parse_args()
 
     t = time.perf_counter()
@@ -110,6 +114,34 @@ def main() -> None:
                 f"{name:10} {mode:8} {len(seg.regions):7d} {len(seg.partition.edges):6d} "
                 f"{seg.purity:7.4f} {pmin:10.4f} {dt:7.2f}"
             )
+
+    if args.measured_pitch:
+        measured(args.measured_pitch)
+
+
+def measured(pitches) -> None:
+    """Part 3: noisy clouds through the pipeline's fit; purity against the fitted and exact kinds."""
+    import freeseg_cad as fs
+
+    print("\n== measured-like clouds (3.5 um noise) through freeseg_cad.analyse ==")
+    cols = f"{'regions':>7} {'purity':>7} {'vs exact':>8} {'time s':>7}"
+    print(f"{'workpiece':10} {'points':>7} {'mode':8} {cols}")
+    for pitch in pitches:
+        for name in WORKPIECES:
+            wp = workpiece(name)
+            pts = fs.sample_points(wp, pitch_mm=pitch, noise_mm=0.0035, seed=1)
+            res = fs.analyse(pts)
+            uv = res.fit.uv
+            exact = wp.kinds(uv[:, 0], uv[:, 1])
+            for mode in ("paper", "refined"):
+                t = time.perf_counter()
+                seg = segment_surface(res.fit.surface, uv, res.kinds, res.curvature.k1, boundary=mode)
+                dt = time.perf_counter() - t
+                rk = np.array([r.kind_code for r in seg.regions])[seg.point_region]
+                print(
+                    f"{name:10} {len(uv):7d} {mode:8} {len(seg.regions):7d} {seg.purity:7.4f} "
+                    f"{np.mean(rk == exact):8.4f} {dt:7.2f}"
+                )
 
 
 if __name__ == "__main__":
