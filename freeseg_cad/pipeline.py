@@ -184,13 +184,16 @@ def segment(
             raise InputError(f"--clusters {clusters}: give 'auto' or 1 to 200")
     if not (np.isfinite(scallop_mm) and 0.0005 <= scallop_mm <= 5.0):
         raise InputError(f"--scallop-mm {scallop_mm}: give a scallop height from 0.0005 to 5 mm")
+    t_read = time.perf_counter()
     cloud = _as_cloud(cloud)  # a bad cloud is reported before anything else is loaded
+    t_read = time.perf_counter() - t_read
     from .cam import load_machine, load_tools
 
     tool_lib = load_tools(tools) if not hasattr(tools, "tools") else tools
     mach = load_machine(machine) if not hasattr(machine, "max_spindle_rpm") else machine
     res = analyse(cloud, smoothing=smoothing, progress=progress)
     t = dict(res.timings_s)
+    t["read"] = t_read
     t0 = time.perf_counter()
     from .regions import segment_surface
 

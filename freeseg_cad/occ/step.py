@@ -175,30 +175,59 @@ def _data_section(text: str) -> tuple[int, int]:
     return start, end
 
 
+_HEAD = re.compile(r"^#(\d+)\s*=\s*([A-Z0-9_]*)", re.MULTILINE)
+
+
 def _append_attributes(text: str, rows: list[tuple[str, str, str]]) -> str:
-    """``text`` (a one-product Part 21 file) with the attribute entities added to its DATA section."""
+    """``text`` (a one-product Part 21 file) with the attribute entities added to its DATA section.
+
+    Only the few entities needed are parsed (the product definition, the shape definition
+    representations and what they point at): parsing every entity of a region with a long
+    boundary took ~0.4 s a file.
+    """
     start, end = _data_section(text)
-    bodies = {int(m.group(1)): m.group(2) for m in _ENTITY.finditer(text, start, end)}
-    if not bodies:
+    heads = {}
+    max_id = 0
+    for m in _HEAD.finditer(text, start, end):
+        i = int(m.group(1))
+        max_id = max(max_id, i)
+        if m.group(2):
+            heads.setdefault(m.group(2), []).append((i, m.start()))
+    if not max_id:
         raise ExportError("the STEP writer made an empty DATA section")
+    where = {}
+    for entries in heads.values():
+        for i, pos in entries:
+            where[i] = pos
 
-    def refs(body: str) -> list[int]:
-        return [int(r) for r in _REF.findall(_QUOTED.sub("''", body))]
+    def body(i: int) -> str:
+        pos = where.get(i)
+        if pos is None:  # an entity written without a keyword at the line start: search it
+            m = re.search(rf"^#{i}\s*=", text[start:end], re.MULTILINE)
+            if m is None:
+                return ""
+            pos = start + m.start()
+        m = _ENTITY.match(text, pos)
+        return m.group(2) if m else ""
 
-    pds = [i for i, b in bodies.items() if re.match(r"PRODUCT_DEFINITION\s*\(", b)]
+    def refs(b: str) -> list[int]:
+        return [int(r) for r in _REF.findall(_QUOTED.sub("''", b))]
+
+    pds = [i for i, _ in heads.get("PRODUCT_DEFINITION", [])]
     if len(pds) != 1:
         raise ExportError(f"expected one PRODUCT_DEFINITION in the written file, found {len(pds)}")
     pd_id = pds[0]
     ctx_id = None
-    for b in bodies.values():
-        if re.match(r"SHAPE_DEFINITION_REPRESENTATION\s*\(", b):
-            pds_id, rep_id = refs(b)[:2]
-            if pd_id in refs(bodies.get(pds_id, "")) and rep_id in bodies:
-                ctx_id = refs(bodies[rep_id])[-1]
+    for i, _ in heads.get("SHAPE_DEFINITION_REPRESENTATION", []):
+        pds_id, rep_id = refs(body(i))[:2]
+        if pd_id in refs(body(pds_id)):
+            rep = body(rep_id)
+            if rep:
+                ctx_id = refs(rep)[-1]
                 break
-    if ctx_id is None or ctx_id not in bodies:
+    if ctx_id is None or not body(ctx_id):
         raise ExportError("no shape representation context found for the product in the written file")
-    block = _attribute_entities(rows, pd_id, ctx_id, max(bodies) + 1)
+    block = _attribute_entities(rows, pd_id, ctx_id, max_id + 1)
     return text[:end] + block + text[end:]
 
 
