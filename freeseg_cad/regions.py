@@ -605,6 +605,7 @@ def segment_surface(
     min_region_points: int = 10,
     min_region_share: float = 5e-4,
     harmless_share: float = 0.01,
+    check_faces: bool = True,
 ) -> Segmentation:
     """Segment the fitted surface into regions of one kind each, as trimmed faces.
 
@@ -643,6 +644,10 @@ def segment_surface(
         0.9) regions under this share of the domain's (u, v) area are merged into a neighbour whose
         minimum concave radius shrinks by 20 % at most (see :func:`_absorb_small`): such a merge
         asks no (much) smaller tool of anyone. 0 turns it off.
+    check_faces : bool
+        Check every trimmed face with ``BRepCheck_Analyzer`` (raising :class:`TrimError` for an
+        invalid one); about a third of the stage at 1e6 points. Off only where the faces are
+        checked later anyway (``check_outdir.py invariants`` does).
 
     Returns
     -------
@@ -746,7 +751,7 @@ def segment_surface(
 
     t = time.perf_counter()
     say(f"segmentation: trimming {part.n_regions} sub-faces")
-    tf = build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False)
+    tf = build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False, check=check_faces)
     timings["trim"] = time.perf_counter() - t
     t = time.perf_counter()
     areas, total = partition_areas(surface, part)

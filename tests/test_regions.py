@@ -235,6 +235,15 @@ def test_tilted_plane_area_is_exact():
     check_segmentation(seg, surf, uv, kinds, k1)
 
 
+def test_unchecked_faces_are_the_same_faces():
+    name, surf, uv, kinds, k1 = _workpiece_case("bumps")
+    a = segment_surface(surf, uv, kinds, k1)
+    b = segment_surface(surf, uv, kinds, k1, check_faces=False)
+    assert [r.area_mm2 for r in a.regions] == [r.area_mm2 for r in b.regions]
+    rep = tiling_report([r.face for r in b.regions], b.parent_face, areas=False)
+    assert rep.ok and rep.n_valid == len(b.regions)
+
+
 def test_cloud_with_a_hole_still_tiles_the_surface():
     wp = workpiece("bumps")
     surf = surface_of(wp.height, (0, 100, 0, 100), n=61)

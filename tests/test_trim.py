@@ -141,6 +141,11 @@ def test_kernel_failures_become_trim_errors(surf):
     broken = [tuple(np.asarray(lp)[:-1] for lp in loops) for loops in part.loops]
     with pytest.raises(TrimError, match="not valid"):
         build_trimmed_faces(surf, part.vertices, part.edges, broken, areas=False)
+    # ... which is what check=False leaves to the caller
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    unchecked = build_trimmed_faces(surf, part.vertices, part.edges, broken, areas=False, check=False)
+    assert not all(BRepCheck_Analyzer(f.wrapped).IsValid() for f in unchecked.faces)
     # a zero-length edge
     V = np.vstack([part.vertices, part.vertices[:1]])
     E = np.vstack([part.edges, [[0, len(V) - 1]]])

@@ -99,6 +99,7 @@ def build_trimmed_faces(
     tol_mm: float = TOL.edge_tol_mm,
     progress: Callable[[str], None] | None = None,
     areas: bool = True,
+    check: bool = True,
 ) -> TrimmedFaces:
     """One trimmed face per region, neighbours sharing edges.
 
@@ -120,6 +121,10 @@ def build_trimmed_faces(
     areas : bool
         Compute the areas with ``BRepGProp`` (tol 1e-9): a few ms per edge of each face, seconds
         for a refined segmentation; without, ``areas_mm2`` and ``parent_area_mm2`` are NaN.
+    check : bool
+        Run ``BRepCheck_Analyzer`` on every face (about 1 ms per edge: ~1 s for the ~1000 edges
+        of a refined segmentation at 1e6 points). The edges' 3D curves are checked against their
+        pcurves either way (``BRepLib_ValidateEdge``, the measure ``BRepCheck`` applies).
 
     Returns
     -------
@@ -187,7 +192,7 @@ def build_trimmed_faces(
                     builder.Add(wire, occ_edges[ref] if ref >= 0 else occ_edges[~ref].Reversed())
                 wire.Closed(True)
                 builder.Add(face, wire)
-            if not BRepCheck_Analyzer(face).IsValid():
+            if check and not BRepCheck_Analyzer(face).IsValid():
                 raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck)")
             faces.append(cq.Face(face))
         if areas:
