@@ -36,15 +36,24 @@ def check_outdir_target(outdir: str | Path, *, force: bool = False) -> Path:
         raise ExportError(f"{out}: exists and is not a folder; give a folder for the output")
     if out.is_dir() and any(out.iterdir()) and not force:
         raise ExportError(f"{out}: is not empty; choose an empty or new folder, or pass --force to replace it")
-    parent = out.resolve().parent
-    if not parent.exists():
-        raise ExportError(f"{out}: its parent folder {parent} does not exist; create it first")
+    anc = _existing_ancestor(out)
+    if not anc.is_dir():
+        raise ExportError(f"{out}: {anc} is a file, not a folder; choose another place for the output")
     try:  # really try: os.access says yes to root on a read-only mount or under a file
-        probe = tempfile.mkdtemp(prefix=f".{out.name}.freeseg-probe-", dir=parent)
+        probe = tempfile.mkdtemp(prefix=f".{out.name}.freeseg-probe-", dir=anc)
         os.rmdir(probe)
     except OSError as exc:
-        raise ExportError(f"{out}: cannot write in {parent} ({exc.strerror}); choose another folder") from exc
+        raise ExportError(f"{out}: cannot write in {anc} ({exc.strerror}); choose another folder") from exc
     return out
+
+
+def _existing_ancestor(out: Path) -> Path:
+    """The nearest existing folder above OUTDIR (missing parents are created only at the end, like
+    ``mkdir -p``, so a failed run leaves none behind)."""
+    p = out.resolve().parent
+    while not p.exists():
+        p = p.parent
+    return p
 
 
 @contextmanager
@@ -68,7 +77,7 @@ def _terminate_as_interrupt():
 def atomic_outdir(outdir: str | Path, *, force: bool = False):
     """Yield a temporary folder; on success move it to ``outdir``; on any failure remove it."""
     out = check_outdir_target(outdir, force=force)
-    parent = out.resolve().parent
+    parent = _existing_ancestor(out)  # the temporary folders live here, on the same file system
     with _terminate_as_interrupt():
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-tmp-", dir=parent))
         umask = os.umask(0)
@@ -77,6 +86,7 @@ def atomic_outdir(outdir: str | Path, *, force: bool = False):
         try:
             yield tmp
             check_outdir_target(out, force=force)
+            out.resolve().parent.mkdir(parents=True, exist_ok=True)
             old = None
             if out.exists():
                 old = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-old-", dir=parent))

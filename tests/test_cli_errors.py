@@ -210,10 +210,17 @@ def test_outdir_is_a_file(tmp_path, good_cloud, capsys):
 
 
 def test_parent_missing(tmp_path, good_cloud, capsys):
+    """Missing parents are made like `mkdir -p`, but only once the run has succeeded."""
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1 2 3\n")
     out = tmp_path / "no" / "such" / "out"
-    code, err = run_inprocess(["segment", good_cloud, "-o", out], capsys)
-    assert_refused(code, err, out, str(out), "does not exist")
-    assert not (tmp_path / "no").exists()
+    code, err = run_inprocess(["segment", bad, "-o", out], capsys)
+    assert code == 2 and not (tmp_path / "no").exists()
+    assert debris(tmp_path) == []
+    code, err = run_inprocess(["segment", good_cloud, "-o", out, "--no-toolpaths", "--no-report"], capsys)
+    assert code == 0, err
+    assert (out / "manifest.json").is_file()
+    assert debris(tmp_path) == [] and debris(tmp_path / "no" / "such") == []
 
 
 def test_non_empty_outdir_without_force(tmp_path, good_cloud, capsys):
