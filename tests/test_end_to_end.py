@@ -110,3 +110,31 @@ def test_no_toolpaths_and_refusal_of_a_non_empty_outdir(tmp_path):
     r = _freeseg("segment", SAMPLES / "bumps_1mm.txt", "-o", out, "--no-toolpaths")
     assert r.returncode == 2 and r.stderr.startswith("freeseg: error:") and "--force" in r.stderr
     assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_solid_assembly_names_the_region_faces_of_a_valid_block(small_run, tmp_path):
+    """--solid: assembly.step holds the workpiece block whose top faces are the named, coloured regions."""
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.STEPControl import STEPControl_Reader
+    from OCP.TopAbs import TopAbs_SOLID
+    from OCP.TopExp import TopExp_Explorer
+
+    from freeseg_cad.occ.step import read_step_metadata
+
+    cloud, _, _ = small_run
+    out = tmp_path / "solid"
+    r = _freeseg("segment", cloud, "-o", out, "--no-toolpaths", "--no-report", "--solid", "--quiet")
+    assert r.returncode == 0, r.stderr
+    ids = [reg["id"] for reg in json.loads((out / "manifest.json").read_text())["regions"]]
+    meta = read_step_metadata(out / "assembly.step")
+    assert set(ids) <= set(meta.names)
+    assert len(meta.faces) == len(ids) + 5  # the regions on top, four walls and the bottom
+    reader = STEPControl_Reader()
+    reader.ReadFile(str(out / "assembly.step"))
+    reader.TransferRoots()
+    ex = TopExp_Explorer(reader.OneShape(), TopAbs_SOLID)
+    solids = []
+    while ex.More():
+        solids.append(ex.Current())
+        ex.Next()
+    assert len(solids) == 1 and BRepCheck_Analyzer(solids[0]).IsValid()
