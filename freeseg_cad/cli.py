@@ -20,30 +20,26 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def _positive(name):
+def _number(name, *, strict: bool):
+    """argparse type: a finite number > 0 (``strict``) or >= 0."""
     def conv(s):
         try:
             v = float(s)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} {s!r} is not a number") from None
-        if not (v == v and v > 0 and v != float("inf")):
-            raise argparse.ArgumentTypeError(f"{name} {s!r} must be a positive number")
+        if not (v == v and v != float("inf") and (v > 0 if strict else v >= 0)):
+            raise argparse.ArgumentTypeError(f"{name} {s!r} must be a {'positive number' if strict else 'number >= 0'}")
         return v
 
     return conv
+
+
+def _positive(name):
+    return _number(name, strict=True)
 
 
 def _nonneg(name):
-    def conv(s):
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} {s!r} is not a number") from None
-        if not (v == v and v >= 0 and v != float("inf")):
-            raise argparse.ArgumentTypeError(f"{name} {s!r} must be a number >= 0")
-        return v
-
-    return conv
+    return _number(name, strict=False)
 
 
 def build_parser() -> argparse.ArgumentParser:

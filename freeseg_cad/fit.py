@@ -100,6 +100,8 @@ class FitResult:
         Indices of points judged probe misfires and left out.
     smoothing : tuple of float
         The relative penalty weights used (u, v).
+    grid : GridLayout or None
+        The regular grid the points lie on (holes allowed), or None for a scattered cloud.
     """
 
     surface: BSplineSurface
@@ -112,6 +114,7 @@ class FitResult:
     outliers: np.ndarray
     smoothing: tuple[float, float]
     extra: dict = field(default_factory=dict)
+    grid: GridLayout | None = None
 
     def report(self) -> dict:
         """The manifest's ``fit`` object."""
@@ -547,4 +550,5 @@ def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progre
         layout=layout,
         outliers=np.asarray(outliers, dtype=np.int64),
         smoothing=(float(mus[0]), float(mus[1])),
+        grid=grid,
     )

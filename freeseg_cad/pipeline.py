@@ -113,9 +113,8 @@ def analyse(cloud, *, smoothing: float | None = None, progress=None) -> Segmenta
 def _curvature_at_points(fit: FitResult) -> Curvature:
     """Curvature at each point; on a grid through the separable evaluation (~10x faster)."""
     from .curvature import curvature_from_derivatives
-    from .fit import detect_grid
 
-    grid = detect_grid(fit.uv)
+    grid = fit.grid  # detected once, by the fit
     if grid is not None:
         d = fit.surface.grid_derivatives(grid.x, grid.y, 2)
         sel = {k: v[grid.ix, grid.iy] for k, v in d.items() if k != "S"}
