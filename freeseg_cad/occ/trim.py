@@ -1,14 +1,19 @@
 """Trimmed sub-faces on one B-spline surface, from a partition of its parameter domain (OCP).
 
-Each region of a :class:`freeseg_cad.boundary.Partition` becomes one face on the *same*
-``Geom_BSplineSurface`` (converted once). The faces are built bottom-up so that neighbours share
-topology, which is what makes them tile the parent face without sewing:
+Each region of a :class:`freeseg_cad.boundary.Partition` becomes one face on the fitted
+``Geom_BSplineSurface`` restricted to the region's (u, v) box (``Geom_BSplineSurface::Segment``:
+knot insertion, exact, the same parametrisation, so a pcurve means the same on the restriction as on
+the whole surface). A region file then carries only the poles under its region: the whole 303 x 303
+pole net of a 1e6-point fit is 92 000 CARTESIAN_POINTs, 7 MB and ~0.5 s of STEP translation per file.
+The faces are built bottom-up so that neighbours share topology, which is what makes them tile the
+parent face without sewing:
 
 - one ``TopoDS_Vertex`` per partition vertex, at ``S(u, v)``;
 - one ``TopoDS_Edge`` per partition edge: a ``Geom2d_Line`` segment in (u, v) as the pcurve on the
-  surface (``BRepBuilderAPI_MakeEdge(curve2d, surface, V1, V2, 0, length)``), its 3D curve from
-  ``BRepLib.BuildCurves3d`` at ``TOL.edge_tol_mm`` (1e-7 mm; DESIGN.md: the default tolerance failed
-  a check after a STEP round trip). The neighbour on the other side takes the same edge reversed;
+  first adjacent face's surface (``BRepBuilderAPI_MakeEdge(curve2d, surface, V1, V2, 0, length)``),
+  its 3D curve from ``BRepLib.BuildCurves3d`` at ``TOL.edge_tol_mm`` (1e-7 mm; DESIGN.md: the default
+  tolerance failed a check after a STEP round trip). The neighbour on the other side takes the same
+  edge reversed, with the same line added as its pcurve on the neighbour's surface;
 - wires assembled with ``BRep_Builder`` (no copies, no re-ordering), the outer loop
   counter-clockwise in (u, v) and holes clockwise, so the region is on the left of every edge and
   each face is ``FORWARD`` with the surface's own normal (up for the graph surfaces).
@@ -90,6 +95,23 @@ def _build_curve3d(edge, geom, surface_adaptor, length: float, tol_mm: float) ->
     return dev
 
 
+def _restricted(geom, V: np.ndarray, E: np.ndarray, region_loops, domain):
+    """``geom`` restricted to the (u, v) box of the region's loops (a copy, exact: knots inserted
+    at the box), or ``geom`` itself when that box is (nearly) the whole domain."""
+    refs = np.concatenate([np.asarray(loop, np.int64).ravel() for loop in region_loops])
+    if not len(refs):
+        return geom
+    uv = V[E[np.where(refs >= 0, refs, ~refs)].ravel()]
+    u0, u1, v0, v1 = domain
+    lo = np.maximum(uv.min(axis=0), (u0, v0))
+    hi = np.minimum(uv.max(axis=0), (u1, v1))
+    if (hi[0] - lo[0]) * (hi[1] - lo[1]) > 0.9 * (u1 - u0) * (v1 - v0):
+        return geom
+    sub = geom.Copy()
+    sub.Segment(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+    return sub
+
+
 def build_trimmed_faces(
     surface: BSplineSurface,
     vertices_uv: np.ndarray,
@@ -100,6 +122,7 @@ def build_trimmed_faces(
     progress: Callable[[str], None] | None = None,
     areas: bool = True,
     check: bool = True,
+    restrict: bool = True,
 ) -> TrimmedFaces:
     """One trimmed face per region, neighbours sharing edges.
 
@@ -125,6 +148,9 @@ def build_trimmed_faces(
         Run ``BRepCheck_Analyzer`` on every face (about 1 ms per edge: ~1 s for the ~1000 edges
         of a refined segmentation at 1e6 points). The edges' 3D curves are checked against their
         pcurves either way (``BRepLib_ValidateEdge``, the measure ``BRepCheck`` applies).
+    restrict : bool
+        Put each face on the surface restricted to its (u, v) box (exact; see the module notes);
+        without, every face is on the one whole surface.
 
     Returns
     -------
@@ -142,6 +168,7 @@ def build_trimmed_faces(
     from OCP.Geom2d import Geom2d_Line
     from OCP.GeomAdaptor import GeomAdaptor_Surface
     from OCP.gp import gp_Dir2d, gp_Pnt, gp_Pnt2d
+    from OCP.TopLoc import TopLoc_Location
     from OCP.TopoDS import TopoDS_Face, TopoDS_Wire
 
     V = np.asarray(vertices_uv, float)
@@ -157,34 +184,49 @@ def build_trimmed_faces(
         parent = mk.Face()
         P3 = surface.evaluate(V[:, 0], V[:, 1])
         verts = [BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, p))).Vertex() for p in P3]
+        region_geom = [_restricted(geom, V, E, region_loops, surface.domain) if restrict else geom
+                       for region_loops in loops]
+        users: list[list[int]] = [[] for _ in range(len(E))]
+        for r, region_loops in enumerate(loops):
+            for loop in region_loops:
+                for ref in np.asarray(loop).tolist():
+                    users[ref if ref >= 0 else ~ref].append(r)
         occ_edges = []
         builder = BRep_Builder()
-        geom_ad = GeomAdaptor_Surface(geom)
         max_dev = 0.0
         if progress is not None:
             progress(f"trimming: {len(E)} edges, {len(loops)} faces")
+        adaptors: dict[int, object] = {}
         for k, (a, b) in enumerate(E):
             pa, pb = V[a], V[b]
             d = pb - pa
             length = float(np.hypot(d[0], d[1]))
             if not length > 0:
                 raise TrimError(f"edge {k} has zero length in the parameter domain")
+            on = sorted(set(users[k])) or [None]
+            surfs = [geom if r is None else region_geom[r] for r in on]
             line = Geom2d_Line(gp_Pnt2d(float(pa[0]), float(pa[1])), gp_Dir2d(float(d[0]), float(d[1])))
-            me = BRepBuilderAPI_MakeEdge(line, geom, verts[a], verts[b], 0.0, length)
+            me = BRepBuilderAPI_MakeEdge(line, surfs[0], verts[a], verts[b], 0.0, length)
             if not me.IsDone():
                 raise TrimError(f"OpenCascade could not make edge {k} (error {me.Error()})")
             edge = me.Edge()
-            dev = _build_curve3d(edge, geom, geom_ad, length, tol_mm)
+            key = -1 if on[0] is None else on[0]
+            if key not in adaptors:
+                adaptors[key] = GeomAdaptor_Surface(surfs[0])
+            dev = _build_curve3d(edge, surfs[0], adaptors[key], length, tol_mm)
             if dev > tol_mm:  # pragma: no cover - not seen with the 10x margin; kept valid anyway
                 builder.UpdateEdge(edge, 1.1 * dev)
                 for vx in (verts[a], verts[b]):
                     builder.UpdateVertex(vx, max(BRep_Tool.Tolerance_s(vx), 1.1 * dev))
+            for other in surfs[1:]:
+                if other is not surfs[0]:
+                    builder.UpdateEdge(edge, line, other, TopLoc_Location(), BRep_Tool.Tolerance_s(edge))
             max_dev = max(max_dev, dev)
             occ_edges.append(edge)
         faces = []
         for r, region_loops in enumerate(loops):
             face = TopoDS_Face()
-            builder.MakeFace(face, geom, tol_mm)
+            builder.MakeFace(face, region_geom[r], tol_mm)
             for loop in region_loops:
                 wire = TopoDS_Wire()
                 builder.MakeWire(wire)
