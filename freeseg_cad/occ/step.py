@@ -175,50 +175,43 @@ def _data_section(text: str) -> tuple[int, int]:
     return start, end
 
 
-_HEAD = re.compile(r"^#(\d+)\s*=\s*([A-Z0-9_]*)", re.MULTILINE)
+_ID = re.compile(r"^#(\d+)\s*=", re.MULTILINE)
+_KEYED = re.compile(r"^#(\d+)\s*=\s*(PRODUCT_DEFINITION|SHAPE_DEFINITION_REPRESENTATION)\s*\(", re.MULTILINE)
 
 
 def _append_attributes(text: str, rows: list[tuple[str, str, str]]) -> str:
     """``text`` (a one-product Part 21 file) with the attribute entities added to its DATA section.
 
     Only the few entities needed are parsed (the product definition, the shape definition
-    representations and what they point at): parsing every entity of a region with a long
-    boundary took ~0.4 s a file.
+    representations and what they point at), each found by a compiled search over the DATA
+    section: a region file holds tens of thousands of entities (its surface's poles), and even
+    touching every entity from Python took ~0.3 s a file.
     """
     start, end = _data_section(text)
-    heads = {}
-    max_id = 0
-    for m in _HEAD.finditer(text, start, end):
-        i = int(m.group(1))
-        max_id = max(max_id, i)
-        if m.group(2):
-            heads.setdefault(m.group(2), []).append((i, m.start()))
-    if not max_id:
+    ids = _ID.findall(text, start, end)
+    if not ids:
         raise ExportError("the STEP writer made an empty DATA section")
-    where = {}
-    for entries in heads.values():
-        for i, pos in entries:
-            where[i] = pos
+    max_id = max(map(int, ids))
+    keyed: dict[str, list[int]] = {"PRODUCT_DEFINITION": [], "SHAPE_DEFINITION_REPRESENTATION": []}
+    for m in _KEYED.finditer(text, start, end):
+        keyed[m.group(2)].append(int(m.group(1)))
 
     def body(i: int) -> str:
-        pos = where.get(i)
-        if pos is None:  # an entity written without a keyword at the line start: search it
-            m = re.search(rf"^#{i}\s*=", text[start:end], re.MULTILINE)
-            if m is None:
-                return ""
-            pos = start + m.start()
-        m = _ENTITY.match(text, pos)
-        return m.group(2) if m else ""
+        m = re.compile(rf"^#{i}\s*=", re.MULTILINE).search(text, start, end)
+        if m is None:
+            return ""
+        e = _ENTITY.match(text, m.start())
+        return e.group(2) if e else ""
 
     def refs(b: str) -> list[int]:
         return [int(r) for r in _REF.findall(_QUOTED.sub("''", b))]
 
-    pds = [i for i, _ in heads.get("PRODUCT_DEFINITION", [])]
+    pds = keyed["PRODUCT_DEFINITION"]
     if len(pds) != 1:
         raise ExportError(f"expected one PRODUCT_DEFINITION in the written file, found {len(pds)}")
     pd_id = pds[0]
     ctx_id = None
-    for i, _ in heads.get("SHAPE_DEFINITION_REPRESENTATION", []):
+    for i in keyed["SHAPE_DEFINITION_REPRESENTATION"]:
         pds_id, rep_id = refs(body(i))[:2]
         if pd_id in refs(body(pds_id)):
             rep = body(rep_id)
