@@ -12,6 +12,7 @@ import os
 import shutil
 import signal
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -287,9 +288,9 @@ def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = 
 
     progress = progress or null_progress
     out = Path(outdir)
-    with atomic_outdir(out, force=force) as tmp:
-        write_points_csv(tmp / "points.csv", res)
-        progress("wrote points.csv")
+    with atomic_outdir(out, force=force) as tmp, ThreadPoolExecutor(1) as pool:
+        # pyarrow formats the CSV without the GIL: it runs beside the STEP translation (~1 s at 1e6 rows)
+        csv_done = pool.submit(write_points_csv, tmp / "points.csv", res)
         man = manifest_dict(res)
         seg = res.segmentation
         if seg is not None and seg.regions:
@@ -314,6 +315,8 @@ def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = 
                 (tmp / "toolpaths").mkdir()
                 res.cam.write_gcode(tmp / "toolpaths")
                 progress("wrote toolpaths/*.nc")
+        csv_done.result()
+        progress("wrote points.csv")
         write_setup_sheet(tmp / "setup_sheet.csv", man)
         (tmp / "manifest.json").write_text(json.dumps(man, indent=2, allow_nan=False) + "\n")
         if report:
