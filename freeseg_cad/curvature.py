@@ -59,19 +59,22 @@ def curvature_from_derivatives(d: dict) -> Curvature:
     Curvature
         Arrays flattened to (n,).
     """
-    Su, Sv = d["Su"].reshape(-1, 3), d["Sv"].reshape(-1, 3)
-    Suu, Suv, Svv = d["Suu"].reshape(-1, 3), d["Suv"].reshape(-1, 3), d["Svv"].reshape(-1, 3)
-    n = np.cross(Su, Sv)
-    norm = np.linalg.norm(n, axis=1)
-    n = n / norm[:, None]
-    flip = n[:, 2] < 0  # upward normal
-    n[flip] *= -1
-    E = np.einsum("ij,ij->i", Su, Su)
-    F = np.einsum("ij,ij->i", Su, Sv)
-    G = np.einsum("ij,ij->i", Sv, Sv)
-    L = np.einsum("ij,ij->i", Suu, n)
-    M = np.einsum("ij,ij->i", Suv, n)
-    N = np.einsum("ij,ij->i", Svv, n)
+    # component-wise on (n,) arrays: ~3x faster than cross/einsum on (n, 3) at 1e6 points
+    su, sv, suu, suv, svv = (np.asarray(d[k], float).reshape(-1, 3).T for k in ("Su", "Sv", "Suu", "Suv", "Svv"))
+    nx = su[1] * sv[2] - su[2] * sv[1]
+    ny = su[2] * sv[0] - su[0] * sv[2]
+    nz = su[0] * sv[1] - su[1] * sv[0]
+    inv = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+    inv = np.where(nz < 0, -inv, inv)  # upward normal
+    nx *= inv
+    ny *= inv
+    nz *= inv
+    E = su[0] * su[0] + su[1] * su[1] + su[2] * su[2]
+    F = su[0] * sv[0] + su[1] * sv[1] + su[2] * sv[2]
+    G = sv[0] * sv[0] + sv[1] * sv[1] + sv[2] * sv[2]
+    L = suu[0] * nx + suu[1] * ny + suu[2] * nz
+    M = suv[0] * nx + suv[1] * ny + suv[2] * nz
+    N = svv[0] * nx + svv[1] * ny + svv[2] * nz
     det = E * G - F * F
     K = (L * N - M * M) / det
     H = (E * N + G * L - 2 * F * M) / (2 * det)

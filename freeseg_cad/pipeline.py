@@ -117,6 +117,8 @@ def _curvature_at_points(fit: FitResult) -> Curvature:
     grid = fit.grid  # detected once, by the fit
     if grid is not None:
         d = fit.surface.grid_derivatives(grid.x, grid.y, 2)
+        if len(grid.x) * len(grid.y) <= 1.5 * len(grid.ix):  # (nearly) full: on the grid, then gather
+            return curvature_from_derivatives(d).take(grid.ix * len(grid.y) + grid.iy)
         sel = {k: v[grid.ix, grid.iy] for k, v in d.items() if k != "S"}
         return curvature_from_derivatives(sel)
     return surface_curvature(fit.surface, fit.uv[:, 0], fit.uv[:, 1])
