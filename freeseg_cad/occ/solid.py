@@ -34,14 +34,18 @@ def block_solid(surface: BSplineSurface, top_faces, *, depth_mm: float | None = 
     cadquery.Solid
     """
     import cadquery as cq
-    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakeWire, BRepBuilderAPI_Sewing
+    from OCP.BRepBuilderAPI import (
+        BRepBuilderAPI_MakeEdge,
+        BRepBuilderAPI_MakeFace,
+        BRepBuilderAPI_MakeSolid,
+        BRepBuilderAPI_MakeWire,
+        BRepBuilderAPI_Sewing,
+    )
     from OCP.BRepCheck import BRepCheck_Analyzer
-    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge
     from OCP.ShapeFix import ShapeFix_Solid
-    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeSolid
-    from OCP.TopoDS import TopoDS
     from OCP.TopAbs import TopAbs_SHELL
     from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS
 
     u0, u1, v0, v1 = surface.domain
     diag = float(np.hypot(u1 - u0, v1 - v0))
