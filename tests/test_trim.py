@@ -170,3 +170,50 @@ def test_areas_of_a_surface_that_is_not_a_graph_of_its_parameters(surf):
     np.testing.assert_allclose(own, tf.areas_mm2, rtol=1e-7)
     assert total == pytest.approx(face_area(tf.parent, tol=1e-12), rel=1e-10)
     assert not np.allclose(own, partition_areas(surf, part)[0], rtol=1e-3)  # the warp matters
+
+
+def _square_loops(V_extra):
+    """A 10 x 10 mm square region (vertices 0-3) plus the given extra vertices."""
+    V = np.array([[0.0, 10.0], [10.0, 10.0], [10.0, 20.0], [0.0, 20.0], *V_extra])
+    return V
+
+
+@pytest.mark.parametrize("check", [True, "full"])
+@pytest.mark.parametrize("fault", ["bow_tie", "clockwise", "hole_crossing_outer", "open"])
+def test_face_checks_refuse_bad_loops(surf, check, fault):
+    V = _square_loops([[3.0, 13.0], [14.0, 13.0], [14.0, 17.0], [3.0, 17.0]])
+    E = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4], [0, 2], [1, 3]])
+    loops = {
+        "bow_tie": None,
+        "clockwise": [(np.array([~3, ~2, ~1, ~0]),)],
+        "hole_crossing_outer": [(np.array([0, 1, 2, 3]), np.array([~7, ~6, ~5, ~4]))],
+        "open": [(np.array([0, 1, 2]),)],
+    }
+    if fault == "bow_tie":  # 0 -> 1 -> 3 -> 2 -> 0: two edges cross at the square's centre
+        E = np.array([[0, 1], [1, 3], [3, 2], [2, 0]])
+        loops["bow_tie"] = [(np.array([0, 1, 2, 3]),)]
+    with pytest.raises(TrimError, match="not valid"):
+        build_trimmed_faces(surf, V, E, loops[fault], areas=False, check=check)
+
+
+def test_each_face_lies_on_an_exact_restriction_of_the_surface(surf):
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepTools import BRepTools
+
+    part = random_partition(12, seed=5)
+    tf = build_trimmed_faces(surf, part.vertices, part.edges, part.loops)
+    whole = build_trimmed_faces(surf, part.vertices, part.edges, part.loops, restrict=False)
+    np.testing.assert_allclose(tf.areas_mm2, whole.areas_mm2, rtol=1e-9)
+    parent = BRep_Tool.Surface_s(tf.parent.wrapped)
+    smaller = 0
+    for f in tf.faces:
+        g = BRep_Tool.Surface_s(f.wrapped)
+        u0, u1, v0, v1 = BRepTools.UVBounds_s(f.wrapped)
+        gu0, gu1, gv0, gv1 = g.Bounds()
+        assert gu0 <= u0 + 1e-9 and u1 <= gu1 + 1e-9 and gv0 <= v0 + 1e-9 and v1 <= gv1 + 1e-9
+        smaller += g.NbUPoles() * g.NbVPoles() < parent.NbUPoles() * parent.NbVPoles()
+        for a, b in np.random.default_rng(0).uniform((u0, v0), (u1, v1), (20, 2)):
+            assert g.Value(a, b).Distance(parent.Value(a, b)) < 1e-9
+    assert smaller >= len(tf.faces) - 1  # all but (at most) a region spanning the domain
+    rep = tiling_report(tf.faces, tf.parent)
+    assert rep.ok, rep

@@ -95,6 +95,27 @@ def _build_curve3d(edge, geom, surface_adaptor, length: float, tol_mm: float) ->
     return dev
 
 
+def _face_fault(face) -> str:
+    """The first fault the analyzer's wire and face checks find on ``face`` ('' if none)."""
+    from OCP.BRepCheck import BRepCheck_Face, BRepCheck_NoError, BRepCheck_Wire
+    from OCP.TopAbs import TopAbs_WIRE
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS, TopoDS_Edge
+
+    ex = TopExp_Explorer(face, TopAbs_WIRE)
+    while ex.More():
+        bw = BRepCheck_Wire(TopoDS.Wire_s(ex.Current()))
+        for st in (bw.Closed(), bw.Orientation(face), bw.SelfIntersect(face, TopoDS_Edge(), TopoDS_Edge())):
+            if st != BRepCheck_NoError:
+                return st.name
+        ex.Next()
+    bf = BRepCheck_Face(face)
+    for st in (bf.IntersectWires(), bf.ClassifyWires(), bf.OrientationOfWires()):
+        if st != BRepCheck_NoError:
+            return st.name
+    return ""
+
+
 def _restricted(geom, V: np.ndarray, E: np.ndarray, region_loops, domain):
     """``geom`` restricted to the (u, v) box of the region's loops (a copy, exact: knots inserted
     at the box), or ``geom`` itself when that box is (nearly) the whole domain."""
@@ -121,7 +142,7 @@ def build_trimmed_faces(
     tol_mm: float = TOL.edge_tol_mm,
     progress: Callable[[str], None] | None = None,
     areas: bool = True,
-    check: bool = True,
+    check: bool | str = True,
     restrict: bool = True,
 ) -> TrimmedFaces:
     """One trimmed face per region, neighbours sharing edges.
@@ -144,10 +165,15 @@ def build_trimmed_faces(
     areas : bool
         Compute the areas with ``BRepGProp`` (tol 1e-9): a few ms per edge of each face, seconds
         for a refined segmentation; without, ``areas_mm2`` and ``parent_area_mm2`` are NaN.
-    check : bool
-        Run ``BRepCheck_Analyzer`` on every face (about 1 ms per edge: ~1 s for the ~1000 edges
-        of a refined segmentation at 1e6 points). The edges' 3D curves are checked against their
-        pcurves either way (``BRepLib_ValidateEdge``, the measure ``BRepCheck`` applies).
+    check : bool or "full"
+        Check every face: ``True`` runs the analyzer's wire and face checks (``BRepCheck_Wire``:
+        closed, oriented, not self-intersecting on the face; ``BRepCheck_Face``: wires that do
+        not intersect, classify and orient as outer loop and holes; ~0.1 s at 1e6 points) on top
+        of the edge check every edge gets (``BRepLib_ValidateEdge``, the measure ``BRepCheck``
+        applies). ``"full"`` runs ``BRepCheck_Analyzer`` itself, which adds the vertex checks in
+        each face's context: these visit every edge of the face per vertex, ~0.7 s for one face
+        of 1100 edges, ~1.1 s a refined segmentation at 1e6 points. The tests and
+        ``check_outdir.py invariants`` run the full analyzer on what this builds.
     restrict : bool
         Put each face on the surface restricted to its (u, v) box (exact; see the module notes);
         without, every face is on the one whole surface.
@@ -234,8 +260,13 @@ def build_trimmed_faces(
                     builder.Add(wire, occ_edges[ref] if ref >= 0 else occ_edges[~ref].Reversed())
                 wire.Closed(True)
                 builder.Add(face, wire)
-            if check and not BRepCheck_Analyzer(face).IsValid():
-                raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck)")
+            if check == "full":
+                if not BRepCheck_Analyzer(face).IsValid():
+                    raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck)")
+            elif check:
+                fault = _face_fault(face)
+                if fault:
+                    raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck: {fault})")
             faces.append(cq.Face(face))
         if areas:
             face_areas = np.array([face_area(f) for f in faces])
