@@ -291,16 +291,20 @@ class _GridDensity:
         self.a1 = {k: bu1 @ P[..., k] for k in comps}
 
     def __call__(self, V: np.ndarray) -> np.ndarray:
-        from .surface import basis_matrix
+        from scipy.interpolate import BSpline
 
         s = self.s
-        bv0 = basis_matrix(s.knots_v, s.degree_v, V, 0).T
-        bv1 = basis_matrix(s.knots_v, s.degree_v, V, 1).T
+
+        def along_v(a: np.ndarray, nu: int) -> np.ndarray:
+            # the rows of ``a`` as splines in v: de Boor on the few basis functions that are
+            # not zero, not a dense (len(V), nv) basis matrix product (~10x faster at 303 poles)
+            return BSpline(s.knots_v, np.ascontiguousarray(a.T), s.degree_v, extrapolate=True)(V, nu=nu).T
+
         if self.graph:
-            zu, zv = self.a1[2] @ bv0, self.a0[2] @ bv1
+            zu, zv = along_v(self.a1[2], 0), along_v(self.a0[2], 1)
             return np.sqrt(1.0 + zu * zu + zv * zv)
-        su = np.stack([self.a1[k] @ bv0 for k in range(3)], axis=-1)
-        sv = np.stack([self.a0[k] @ bv1 for k in range(3)], axis=-1)
+        su = np.stack([along_v(self.a1[k], 0) for k in range(3)], axis=-1)
+        sv = np.stack([along_v(self.a0[k], 1) for k in range(3)], axis=-1)
         return _area_density(s, {"Su": su, "Sv": sv})
 
 
@@ -343,7 +347,7 @@ def _bary_weights(xc: np.ndarray) -> np.ndarray:
 
 
 def partition_areas(
-    surface: BSplineSurface, part: Partition, *, qu: int = 6, qv: int = 12, qe: int = 10, qp: int = 10
+    surface: BSplineSurface, part: Partition, *, qu: int = 6, qv: int = 12, qe: int = 6, qp: int = 6
 ) -> tuple[np.ndarray, float]:
     """Surface area of every region of a partition, and of the whole domain.
 
@@ -354,10 +358,11 @@ def partition_areas(
     per v-span) plus a ``qp``-point Gauss integral over the rest. The domain's area comes from a
     tensor rule on the same table, independently of the edges.
 
-    The default orders (6, 12, 10, 10) agree with (16, 24, 16, 16) to ~1e-14 on the workpieces
-    (0.5 mm knot spans) and to 1e-10 on a steep 8 mm Gaussian bump of sigma 2.8 mm over 0.75-1.5 mm
-    spans, where (6, 8, 6, 6) was off by 2.5e-8; ``BRepGProp`` at tolerance 1e-12 agrees to ~1e-12
-    (``tests/test_trim.py``), at its usual 1e-9 only to ~1e-8.
+    The default orders (6, 12, 6, 6) agree with (16, 24, 16, 16) to ~1e-12 on the refined
+    segmentations of the workpieces (``paper`` at 1e6 points 7e-16, ``peaks`` at 0.5 mm 9e-13;
+    (6, 12, 10, 10) took 1.6x as long for 2e-13); on a steep 8 mm Gaussian bump of sigma 2.8 mm over
+    0.75-1.5 mm spans (6, 8, 6, 6) was off by 2.5e-8: the v order matters most. ``BRepGProp`` at
+    tolerance 1e-12 agrees to ~1e-12 (``tests/test_trim.py``), at its usual 1e-9 only to ~1e-8.
 
     Parameters
     ----------
@@ -605,7 +610,7 @@ def segment_surface(
     min_region_points: int = 10,
     min_region_share: float = 5e-4,
     harmless_share: float = 0.01,
-    check_faces: bool = True,
+    check_faces: bool | str = True,
 ) -> Segmentation:
     """Segment the fitted surface into regions of one kind each, as trimmed faces.
 
@@ -644,10 +649,12 @@ def segment_surface(
         0.9) regions under this share of the domain's (u, v) area are merged into a neighbour whose
         minimum concave radius shrinks by 20 % at most (see :func:`_absorb_small`): such a merge
         asks no (much) smaller tool of anyone. 0 turns it off.
-    check_faces : bool
-        Check every trimmed face with ``BRepCheck_Analyzer`` (raising :class:`TrimError` for an
-        invalid one); about a third of the stage at 1e6 points. Off only where the faces are
-        checked later anyway (``check_outdir.py invariants`` does).
+    check_faces : bool or "full"
+        Check every trimmed face, raising :class:`TrimError` for an invalid one: ``True`` the
+        analyzer's wire and face checks plus every edge's curve check, ``"full"``
+        ``BRepCheck_Analyzer`` itself (~1 s more at 1e6 points; see
+        :func:`freeseg_cad.occ.trim.build_trimmed_faces`). Off only where the faces are checked
+        later anyway (``check_outdir.py invariants`` runs the full analyzer).
 
     Returns
     -------
