@@ -113,18 +113,20 @@ def write_points_csv(path: Path, res) -> None:
     p = res.cloud.points
     c = res.curvature
     seg = res.segmentation
-    kind = np.asarray(KINDS, dtype=object)[res.kinds]
+    # text columns as dictionary arrays: no Python string per row (an object array of 1e6 names
+    # took 0.3 s under the GIL, beside the STEP translation)
+    kind = pa.DictionaryArray.from_arrays(pa.array(np.asarray(res.kinds, np.int32)), pa.array(KINDS))
     if seg is not None:
-        ids = np.asarray([r.id for r in seg.regions], dtype=object)
-        region = ids[np.asarray(seg.point_region)]
+        region = pa.DictionaryArray.from_arrays(
+            pa.array(np.asarray(seg.point_region, np.int32)), pa.array([r.id for r in seg.regions], pa.string()))
     else:
-        region = np.full(len(p), "", dtype=object)
+        region = pa.DictionaryArray.from_arrays(pa.array(np.zeros(len(p), np.int32)), pa.array([""]))
     table = pa.table({
         "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
         "u": res.fit.uv[:, 0], "v": res.fit.uv[:, 1],
         "K": c.K, "H": c.H,
-        "kind": pa.array(kind, pa.string()),
-        "region": pa.array(region, pa.string()),
+        "kind": kind,
+        "region": region,
         "k1": c.k1, "k2": c.k2,
         "z_fit": res.fit.z_fit,
     })
