@@ -1,7 +1,8 @@
 """Fitting a cloud with a smooth tensor-product B-spline surface ``z = f(x, y)``.
 
 Two solvers share one model, a cubic penalised least-squares B-spline (a P-spline: knots about
-one per sample, a second-difference penalty on the coefficients):
+one per sample, a fourth-difference penalty on the coefficients, which leaves cubics
+unpenalised):
 
 * **grid** (CMM scans): the separable "sandwich" smoother. With ``Z`` the height grid and
   ``B_x``, ``B_y`` the axis basis matrices, the coefficients are
@@ -13,6 +14,12 @@ one per sample, a second-difference penalty on the coefficients):
 * **scattered** (and jittered grids): a sparse design matrix (row-wise Kronecker product of the
   axis bases), normal equations with the same penalty, λ by GCV with a stochastic (Hutchinson)
   trace, solved by sparse LU.
+
+Both then adapt the smoothing locally (:func:`_adapt_grid`, :func:`_adapt_scattered`): fits at
+a tenth of the GCV smoothing up to 10^4 times it, and at each place the heaviest one whose second
+derivatives stay within the confidence intervals of all lighter ones (Lepski's method, the
+"intersection of confidence intervals" rule), blended smoothly. Gentle areas get heavy smoothing
+(the sign of K there hangs on curvatures of 1e-4 /mm), sharp features light smoothing.
 
 Both report max and RMS deviation at the points and *between* them (cell centres of the grid or
 midpoints of nearest-neighbour pairs), where an oscillating fit shows; such a fit is refused.
@@ -27,7 +34,7 @@ import numpy as np
 from .errors import FitError, InputError
 from .surface import BSplineSurface, basis_matrix
 
-PENALTY_ORDER = 3
+PENALTY_ORDER = 4
 __all__ = ["FitOptions", "FitResult", "fit_surface", "detect_grid", "GridLayout"]
 
 
@@ -52,6 +59,9 @@ class FitOptions:
     max_between_factor : float
         A fit whose between-sample deviation exceeds this many times its at-sample deviation (plus
         the linear-interpolation allowance) is refused as oscillating.
+    adaptive : bool
+        With GCV smoothing, vary the smoothing over the part (see the module notes); False keeps
+        GCV's one value (per axis) everywhere.
     """
 
     smoothing: float | None = None
@@ -61,6 +71,7 @@ class FitOptions:
     outlier_sigma: float = 8.0
     outlier_floor_mm: float = 0.02
     max_between_factor: float = 20.0
+    adaptive: bool = True
 
 
 @dataclass(frozen=True)
@@ -153,7 +164,8 @@ def detect_grid(xy: np.ndarray, *, rel_tol: float = 1e-6) -> GridLayout | None:
         pitch = float(np.median(d))
         m = int(round((hi - lo) / pitch)) + 1
         idx = np.round((c - lo) / pitch).astype(np.int64)
-        if np.abs(c - (lo + idx * pitch)).max() > max(rel_tol * pitch, 1e-9 * max(abs(hi), abs(lo), 1.0)) * 10:
+        exact_tol = max(rel_tol * pitch, 1e-9 * max(abs(hi), abs(lo), 1.0)) * 10
+        if np.abs(c - (lo + idx * pitch)).max() > exact_tol:
             pitch = (hi - lo) / (m - 1)
             idx = np.round((c - lo) / pitch).astype(np.int64)
             if np.abs(c - (lo + idx * pitch)).max() > rel_tol * pitch * 100:
@@ -200,22 +212,24 @@ def _clamped_surface(ku, kv, C) -> BSplineSurface:
 SCATTER_SPACING = 1.5
 SCREEN_SMOOTHING = 1.0  # relative smoothing of the fit that screens for probe misfires
 EM_RELAX = 1.5
-BORDER_WEIGHT = 30.0
-BORDER_SPANS = 3.0
+ADAPT_FACTORS = 10.0 ** np.arange(-1.0, 4.01)  # candidate smoothings, relative to GCV's
+ADAPT_GAMMA = 2.0  # confidence-interval half width, standard deviations (Lepski / ICI rule)
+ADAPT_BLUR_SPANS = 3.0  # the chosen smoothing varies over about this many knot spans
+ADAPT_EVAL_MAX = 160  # most evaluation points per axis for the choice (every k-th coefficient)
+ADAPT_NOISE_SAMPLES = 16  # simulated noise clouds for the scattered solver's standard deviations
 
 
 def _diff_penalty(m: int, order: int = PENALTY_ORDER) -> np.ndarray:
-    """Difference penalty ``D^T W D`` with a heavier weight near both ends.
+    """Difference penalty ``D^T D`` of ``order`` on ``m`` coefficients.
 
-    A curvature estimate at the edge of a cloud rests on one-sided data and has several times the
-    interior's variance; weighting the penalty there by up to ``1 + BORDER_WEIGHT`` (decaying over
-    ``BORDER_SPANS`` knot spans) evens it out.
+    Order 4 leaves cubics unpenalised. With order 3 (quadratics free) the smoothing biased the
+    second derivative across the cloud's edge by up to 3e-3 /mm on ``peaks`` (a one-sided window
+    extrapolates the curvature there, so its bias is of first order in the window); a heavier
+    penalty weight at the border (tried: 31x) traded that bias for variance at best. The local
+    adaptation (:func:`_adapt_grid`) now sets the smoothing at the edges as elsewhere.
     """
     D = np.diff(np.eye(m), n=order, axis=0)
-    k = np.arange(D.shape[0])
-    dist = np.minimum(k, D.shape[0] - 1 - k)
-    w = 1.0 + BORDER_WEIGHT * np.exp(-dist / BORDER_SPANS)
-    return D.T @ (w[:, None] * D)
+    return D.T @ D
 
 
 def _spans_for(n_samples: int, opts: FitOptions) -> int:
@@ -246,6 +260,102 @@ class _AxisSmoother:
 
     def shrink(self, mu: float) -> np.ndarray:
         return 1.0 / (1.0 + mu * self.d)
+
+
+def _ici_choice(est: np.ndarray, sd: np.ndarray) -> np.ndarray:
+    """Per point, the index of the heaviest candidate whose confidence intervals meet those of
+    every lighter one (Lepski's method; Katkovnik's "intersection of confidence intervals").
+
+    Parameters
+    ----------
+    est, sd : (k, c, ...) float
+        Estimates (here the second derivatives fxx, fxy, fyy) of ``k`` candidates ordered from the
+        lightest smoothing to the heaviest, and their standard deviations.
+
+    Returns
+    -------
+    (...) int
+        While the smoothing grows, the variance falls and the bias grows; the intervals
+        ``est ± ADAPT_GAMMA sd`` stop meeting where the bias has become comparable to the
+        standard deviation: the candidate before is the local bias/variance balance.
+    """
+    gamma = ADAPT_GAMMA
+    lo = np.full(est.shape[1:], -np.inf)
+    hi = np.full(est.shape[1:], np.inf)
+    ok = np.ones(est.shape[2:], bool)
+    choice = np.zeros(est.shape[2:], np.int64)
+    for k in range(est.shape[0]):
+        lo = np.maximum(lo, est[k] - gamma * sd[k])
+        hi = np.minimum(hi, est[k] + gamma * sd[k])
+        ok &= (lo <= hi).all(axis=0)
+        choice[ok] = k
+    return choice
+
+
+def _blend(Cs: list[np.ndarray], choice: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients ``sum_k w_k C_k`` with weights that vary smoothly over the coefficient grid.
+
+    ``choice`` is the candidate index at every ``step``-th coefficient (both axes). It is made
+    conservative (minimum over 3 x 3 neighbours), smoothed over ``ADAPT_BLUR_SPANS`` knot spans
+    (abrupt weights put their own second derivative, times the candidates' difference, into the
+    curvature: kinds on ``bumps`` fell from 99.4 to 98.6 % without it), and interpolated to every
+    coefficient; the weights are linear in that fractional index. They sum to 1, so polynomials
+    the penalty leaves free are still reproduced exactly. Returns the coefficients and the
+    fractional index per coefficient.
+    """
+    from scipy.ndimage import gaussian_filter, minimum_filter
+
+    ch = minimum_filter(choice.astype(float), size=3, mode="nearest")
+    ch = gaussian_filter(ch, ADAPT_BLUR_SPANS / step, mode="nearest")
+    m0, m1 = Cs[0].shape
+    if step > 1:
+        i0, i1 = np.arange(m0) / step, np.arange(m1) / step
+        ch = np.array([np.interp(i1, np.arange(ch.shape[1]), row) for row in ch])
+        ch = np.array([np.interp(i0, np.arange(ch.shape[0]), col) for col in ch.T]).T
+    C = np.zeros_like(Cs[0])
+    for k, Ck in enumerate(Cs):
+        w = np.clip(1.0 - np.abs(ch - k), 0.0, 1.0)
+        if w.any():
+            C += w * Ck
+    return C, ch
+
+
+def _adapt_report(ch: np.ndarray, mus) -> dict:
+    """The manifest's summary of the adapted smoothing: relative weights (as ``smoothing``) at the
+    5th, 50th and 95th percentile of the coefficients."""
+    q = np.percentile(ch, [5, 50, 95])
+    e = np.interp(q, np.arange(len(ADAPT_FACTORS)), np.log10(ADAPT_FACTORS))
+    return {"percentiles": [5, 50, 95], "smoothing": [[float(m * 10.0**x) for x in e] for m in mus]}
+
+
+def _coef_centres(knots: np.ndarray, m: int, step: int) -> np.ndarray:
+    """Centres of the ``m`` uniform cubic basis functions (knot ``j + 2``), clipped to the domain."""
+    return np.clip(knots[2 : 2 + m], knots[3], knots[-4])[::step]
+
+
+def _adapt_grid(Zh, ax, ay, ku, kv, mus, sigma):
+    """Locally adapted coefficients on a grid: :func:`_ici_choice` over the sandwich fits at
+    ``ADAPT_FACTORS`` times the GCV smoothing, second derivatives and their exact standard
+    deviations (separable: the columns of ``W`` are orthonormal) at the coefficient centres."""
+    m0, m1 = len(ax.d), len(ay.d)
+    step = max(1, -(-max(m0, m1) // ADAPT_EVAL_MAX))
+    Ax = [basis_matrix(ku, 3, _coef_centres(ku, m0, step), d) @ ax.T for d in range(3)]
+    Ay = [basis_matrix(kv, 3, _coef_centres(kv, m1, step), d) @ ay.T for d in range(3)]
+    K = len(ADAPT_FACTORS)
+    est = np.empty((K, 3, Ax[0].shape[0], Ay[0].shape[0]))
+    sd = np.empty_like(est)
+    Cs = []
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        for k, f in enumerate(ADAPT_FACTORS):
+            sx, sy = ax.shrink(mus[0] * f), ay.shrink(mus[1] * f)
+            S = sx[:, None] * Zh * sy[None, :]
+            Cs.append(ax.T @ S @ ay.T.T)
+            for c, (a, b) in enumerate(((2, 0), (1, 1), (0, 2))):
+                est[k, c] = Ax[a] @ S @ Ay[b].T
+                vx = ((Ax[a] * sx[None, :]) ** 2).sum(axis=1)
+                vy = ((Ay[b] * sy[None, :]) ** 2).sum(axis=1)
+                sd[k, c] = sigma * np.sqrt(np.outer(vx, vy))
+    return _blend(Cs, _ici_choice(est, sd), step)
 
 
 def _fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None):
@@ -301,6 +411,15 @@ def _fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None
         used |= back
         C, F = converge(np.where(used, Z, F), used)
     mu_x, mu_y = mus
+    extra = {}
+    if opts.smoothing is None and opts.adaptive:
+        Zw = np.where(used, Z, F)
+        n_used = int(used.sum())
+        tr = float(ax.shrink(mu_x).sum() * ay.shrink(mu_y).sum())
+        sigma = float(np.sqrt(np.sum((Z - F)[used] ** 2) / max(n_used - tr, 1.0)))
+        C, ch = _adapt_grid(ax.W.T @ Zw @ ay.W, ax, ay, ku, kv, (mu_x, mu_y), sigma)
+        F = ax.B @ C @ ay.B.T
+        extra["adaptive_smoothing"] = _adapt_report(ch, (mu_x, mu_y))
     outliers = np.zeros(0, dtype=np.int64)
     node_out = have & ~used
     if node_out.any():
@@ -318,7 +437,7 @@ def _fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None
     ok = np.isfinite(corners).all(axis=0)
     between = np.abs(Fc - corners.mean(axis=0))[ok]
     layout = "grid" if have.all() else "grid_with_holes"
-    return surf, z_fit, outliers, float(between.max()) if between.size else 0.0, layout, (mu_x, mu_y)
+    return surf, z_fit, outliers, float(between.max()) if between.size else 0.0, layout, (mu_x, mu_y), extra
 
 
 def _isolated_spikes(r: np.ndarray, thr: float) -> np.ndarray:
@@ -333,7 +452,8 @@ def _isolated_spikes(r: np.ndarray, thr: float) -> np.ndarray:
     nx, ny = a.shape
     neigh = np.stack([pad[1 + di : 1 + di + nx, 1 + dj : 1 + dj + ny]
                       for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj])
-    return (a > thr) & (a > 3.0 * np.median(neigh, axis=0)) & (a >= neigh.max(axis=0))  # the spike, not its pull
+    # the spike, not its pull
+    return (a > thr) & (a > 3.0 * np.median(neigh, axis=0)) & (a >= neigh.max(axis=0))
 
 
 def _isolated_points(xy: np.ndarray, r: np.ndarray, thr: float) -> np.ndarray:
@@ -374,6 +494,47 @@ def _gcv_grid(Zw, Zh, ax, ay, n_used):
         if gcv[j] < best:
             best, arg = gcv[j], (mus[i], mus[j])
     return float(arg[0]), float(arg[1])
+
+
+def _adapt_scattered(factor, rhs, A, ku, kv, shape, sigma, n_noise: int = ADAPT_NOISE_SAMPLES):
+    """:func:`_adapt_grid` for the sparse solver: the candidates are sparse LU solves, and the
+    standard deviations of their second derivatives come from ``n_noise`` simulated noise clouds
+    (the same ones for every candidate) fitted alike, smoothed over a knot span or so.
+
+    Parameters
+    ----------
+    factor : callable
+        ``factor(f)`` -> the LU factorisation of the system at ``f`` times the GCV smoothing.
+    rhs : (m,) float
+        ``A^T z``.
+    A : sparse (n, m)
+        Design matrix of the points used.
+    shape : (m0, m1)
+        Coefficient grid.
+    sigma : float
+        Noise standard deviation, mm.
+    """
+    from scipy.ndimage import gaussian_filter
+
+    m0, m1 = shape
+    step = max(1, -(-max(m0, m1) // ADAPT_EVAL_MAX))
+    Ex = [basis_matrix(ku, 3, _coef_centres(ku, m0, step), d) for d in range(3)]
+    Ey = [basis_matrix(kv, 3, _coef_centres(kv, m1, step), d) for d in range(3)]
+    noise = A.T @ np.random.default_rng(2024).standard_normal((A.shape[0], n_noise))
+    K = len(ADAPT_FACTORS)
+    est = np.empty((K, 3, Ex[0].shape[0], Ey[0].shape[0]))
+    sd = np.empty_like(est)
+    Cs = []
+    for k, f in enumerate(ADAPT_FACTORS):
+        lu = factor(f)
+        C = lu.solve(rhs).reshape(m0, m1)
+        N = lu.solve(noise).T.reshape(n_noise, m0, m1)
+        Cs.append(C)
+        for c, (a, b) in enumerate(((2, 0), (1, 1), (0, 2))):
+            est[k, c] = Ex[a] @ C @ Ey[b].T
+            var = np.mean((Ex[a] @ N @ Ey[b].T) ** 2, axis=0)
+            sd[k, c] = sigma * np.sqrt(gaussian_filter(var, 1.0 / step, mode="nearest"))
+    return _blend(Cs, _ici_choice(est, sd), step)
 
 
 def _design(x, knots):
@@ -421,12 +582,23 @@ def _fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None, *, grid: Gr
     probes = rng.choice([-1.0, 1.0], size=(mu_ * mv_, 6))
     ridge = 1e-10 * scale * sp.identity(mu_ * mv_, format="csc")
 
-    def solve(mu, G_, rhs_, want_trace=False):
+    last = {}
+
+    def factor(mu, G_):
         from scipy.sparse.linalg import splu
 
-        # sparse LU (COLAMD): ~0.07 s at 68 x 68 coefficients, ~0.25 s at 101 x 101 here; LAPACK's
-        # banded Cholesky took ~1.9 s at 101 x 101
-        lu = splu((G_ + (mu * scale) * P + ridge).tocsc(), permc_spec="COLAMD")
+        # sparse LU of the symmetric positive definite system, symmetric ordering, no pivoting:
+        # 0.11 s at 70 x 70 coefficients, 4.5 s at 214 x 214 here (COLAMD with pivoting: 0.25 s
+        # and 11 s; LAPACK's banded Cholesky took ~1.9 s at 101 x 101)
+        key = (float(mu), id(G_))
+        if key not in last:
+            last.clear()
+            last[key] = splu((G_ + (mu * scale) * P + ridge).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                             diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        return last[key]
+
+    def solve(mu, G_, rhs_, want_trace=False):
+        lu = factor(mu, G_)
         c = lu.solve(rhs_)
         tr = None
         if want_trace:
@@ -466,15 +638,22 @@ def _fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None, *, grid: Gr
     r = A @ c0 - z
     sig = 1.4826 * np.median(np.abs(r))
     out = _isolated_points(pts[:, :2], r, max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
-    if not out.any():
-        mu, c = search(G, rhs, A, z)
-    else:
+    Au, zu = A, z
+    if out.any():
         used = ~out
-        Au = A[used]
+        Au, zu = A[used], z[used]
         G = (Au.T @ Au).tocsc()
-        rhs = Au.T @ z[used]
-        mu, c = search(G, rhs, Au, z[used])
+        rhs = Au.T @ zu
+    mu, c = search(G, rhs, Au, zu)
+    extra = {}
     C = c.reshape(mu_, mv_)
+    if opts.smoothing is None and opts.adaptive:
+        lu = factor(mu, G)
+        tr = float(np.mean(np.sum(probes * lu.solve(G @ probes), axis=0)))
+        sigma = float(np.sqrt(np.sum((Au @ c - zu) ** 2) / max(len(zu) - tr, 1.0)))
+        C, ch = _adapt_scattered(lambda f: factor(mu * f, G), rhs, Au, ku, kv, (mu_, mv_), sigma)
+        c = C.ravel()
+        extra["adaptive_smoothing"] = _adapt_report(ch, (mu, mu))
     surf = _clamped_surface(ku, kv, C)
     z_fit = A @ c
     # between samples: midpoints of nearest-neighbour pairs against the data's linear mean
@@ -486,7 +665,7 @@ def _fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None, *, grid: Gr
     j = np.flatnonzero(used)[nb[:, 1]]
     mid = 0.5 * (pts[sub, :2] + pts[j, :2])
     between = np.abs(surf.height(mid[:, 0], mid[:, 1]) - 0.5 * (z[sub] + z[j]))
-    return surf, z_fit, np.flatnonzero(~used), float(between.max()), layout, (mu, mu)
+    return surf, z_fit, np.flatnonzero(~used), float(between.max()), layout, (mu, mu), extra
 
 
 def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progress=None) -> FitResult:
@@ -522,23 +701,28 @@ def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progre
             done = _fit_scattered(pts, opts, progress, grid=grid, layout=layout)
         if done is None:
             done = _fit_scattered(pts, opts, progress)
-        surf, z_fit, outliers, between, layout, mus = done
+        surf, z_fit, outliers, between, layout, mus, extra = done
     except np.linalg.LinAlgError as exc:
-        raise FitError(f"the surface fit failed numerically ({exc}); the cloud may be too sparse or uneven") from exc
+        raise FitError(
+            f"the surface fit failed numerically ({exc}); the cloud may be too sparse or uneven"
+        ) from exc
     used = np.ones(len(pts), bool)
     used[outliers] = False
     dev = np.abs(pts[used, 2] - z_fit[used])
     max_dev, rms = float(dev.max()), float(np.sqrt(np.mean(dev * dev)))
     zr = float(np.ptp(pts[:, 2]))
-    if not np.all(np.isfinite(surf.poles)) or np.abs(surf.poles[..., 2]).max() > 10 * (zr + np.abs(pts[:, 2]).max() + 1):
-        raise FitError("the fitted surface has absurd poles (it oscillates); try --smoothing with a larger value")
+    pole_cap = 10 * (zr + np.abs(pts[:, 2]).max() + 1)
+    if not np.all(np.isfinite(surf.poles)) or np.abs(surf.poles[..., 2]).max() > pole_cap:
+        raise FitError(
+            "the fitted surface has absurd poles (it oscillates); try --smoothing with a larger value"
+        )
     # oscillation between samples: allow the linear interpolation's own error (estimated from the
     # fitted surface's curvature) plus a multiple of the deviation at the samples
     allowance = opts.max_between_factor * (max_dev + 1e-6) + 0.25 * zr
     if between > allowance:
         raise FitError(
-            f"the fitted surface deviates {between:.3g} mm between the samples (at the samples {max_dev:.3g} mm): "
-            "it oscillates; increase the smoothing"
+            f"the fitted surface deviates {between:.3g} mm between the samples "
+            f"(at the samples {max_dev:.3g} mm): it oscillates; increase the smoothing"
         )
     return FitResult(
         surface=surf,
@@ -550,5 +734,6 @@ def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progre
         layout=layout,
         outliers=np.asarray(outliers, dtype=np.int64),
         smoothing=(float(mus[0]), float(mus[1])),
+        extra=extra,
         grid=grid,
     )

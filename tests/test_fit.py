@@ -74,17 +74,19 @@ def test_residuals_are_at_the_noise_level(cloud_of, scattered):
 
 
 # Issue 2's acceptance: H within 5 % rel. RMS; kinds >= 99 % beyond 2 mm of a kind change, >= 95 % overall.
-# Measured (1 mm grid, 3.5 µm noise, seed 1): paper 99.1 / 99.6 / 3.6 %, saddle 100 / 100 / 0.2 %,
-# peaks 96.6 / 96.2 / 2.2 %, bumps 98.3 / 98.2 / 2.3 %. On peaks and bumps the misses are points whose smaller
-# principal curvature is under ~1e-3 /mm (near parabolic lines and the part's edge) where the curvature noise of a
-# 1 mm, 3.5 µm cloud decides the sign of K: marked xfail (strict, so an improvement shows).
-_SHORT = pytest.mark.xfail(strict=True, reason="kind agreement beyond 2 mm is 96-98 %, under the 99 % asked")
+# Measured (3.5 µm noise, seed 1; overall / beyond 2 mm / H rel. RMS), 1 mm grid: paper 99.95 / 99.97 / 1.5 %,
+# saddle 100 / 100 / 0.3 %, peaks 99.4 / 99.4 / 0.6 %, bumps 99.5 / 99.4 / 1.3 %; scattered (10 201 random
+# points): paper 99.7 / 99.9 / 2.2 %, saddle 100 / 100 / 0.4 %, peaks 99.4 / 99.5 / 0.6 %,
+# bumps 99.3 / 99.3 / 1.3 % (seeds 1-6: 99.28 % beyond 2 mm at worst). On peaks and bumps the exact kind of
+# wide areas hangs on a smaller principal curvature of ~1e-4 /mm: the locally adapted smoothing (heavy where
+# the surface is gentle) and the fourth-order penalty (no curvature bias across the part's edge) got them
+# there from 96-98 % with GCV's one smoothing and a third-order penalty.
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name,scattered", [
-    ("paper", False), ("saddle", False), pytest.param("peaks", False, marks=_SHORT),
-    pytest.param("bumps", False, marks=_SHORT), ("paper", True), ("saddle", True),
+    ("paper", False), ("saddle", False), ("peaks", False), ("bumps", False),
+    ("paper", True), ("saddle", True), ("peaks", True), ("bumps", True),
 ])
 def test_accuracy_against_exact_workpieces(cloud_of, name, scattered):
     wp = workpiece(name)
