@@ -1,0 +1,698 @@
+"""The report's plots: :class:`PlotData` -> ``plots/*.png`` (matplotlib object API, Agg, no OCP).
+
+Matplotlib is imported inside the functions, through its object API (``Figure`` with an Agg
+canvas): no pyplot, no global backend switch, nothing changes for a host application that runs
+its own matplotlib (CQ-editor, Jupyter).
+
+Maps are drawn on the parameter domain (u = x, v = y, mm), every map with the same axes box, so
+one raster serves them all. The raster is no finer than that box's pixels: a cloud on a regular
+grid shows the grid node nearest to each pixel's centre (one pixel per node when the grid is
+coarser than the screen), a scattered cloud the nearest point (pixels farther than twice the mean
+spacing from every point stay blank). Kind, region and tool colours are looked up in small
+palettes (uint8), region outlines are one ``LineCollection``.
+
+Speed (1e6-point grid, 1001 x 1001, on a shared 2-core machine): drawing 1001² images that
+matplotlib resampled, twice per figure (``bbox_inches="tight"`` draws once to measure), mathtext
+tick labels of the log colour bars and a fresh text cache for every figure took ~5 s for the 7
+plots; raster at the box's pixels, one figure reused (its renderer keeps the text metrics), the
+bounding box measured without drawing, and plain Unicode tick labels take ~0.5 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .constants import KINDS
+
+__all__ = ["PlotData", "PLOT_FILES", "CAPTIONS", "KIND_COLOURS", "write_plots", "Raster", "raster",
+           "map_extent", "label_segments"]
+
+#: Colour per kind (sRGB, 0..1): the STEP faces' colours, ``freeseg_cad.occ.step.KIND_COLOURS``
+#: (Okabe-Ito blue, orange, bluish green), repeated here because importing ``freeseg_cad.occ``
+#: loads OpenCascade (~0.9 s) and a rebuild loads none; tests/test_report.py checks the two agree.
+KIND_COLOURS: dict[str, tuple[float, float, float]] = {
+    "convex": (0.0, 0.447, 0.698),
+    "concave": (0.902, 0.624, 0.0),
+    "saddle": (0.0, 0.620, 0.451),
+}
+#: Every plot the report can hold, in page order (a plot without its data is left out).
+PLOT_FILES = ("kind_map.png", "regions.png", "clusters.png", "tools.png", "comparison.png",
+              "K_map.png", "H_map.png", "deviation.png")
+DPI = 110
+#: The map canvas (in) and the rectangle its axes box fits in (px from the lower left): room for
+#: the title above and a legend or colour bar on the right (the PNG is cropped to what is drawn).
+_MAP_CANVAS_IN = (9.0, 5.6)
+_MAP_AXES_PX = (110, 66, 545, 457)
+_PAD_IN = 0.08
+_PNG_LEVEL = 3
+_BLANK = (255, 255, 255, 0)
+
+CAPTIONS = {  # file: (title, caption)
+    "kind_map.png": ("Kinds", "Convex (including planar), concave and saddle points, from the signs of "
+                     "K and H of the fitted surface."),
+    "regions.png": ("Regions", "Region boundaries (Voronoi cells of the sites, merged per kind in the "
+                    "refined mode) over the kind map, with the region ids."),
+    "clusters.png": ("Clusters", "Every point in the shade of its nearest cluster centre of its own kind "
+                     "(its largest fuzzy membership: the clustering runs on u, v), and the centres, "
+                     "coloured by kind."),
+    "tools.png": ("Tools", "The ball-end mill chosen for every region (gouge-free: its radius stays under "
+                  "the region's smallest concave radius)."),
+    "comparison.png": ("Whole vs segmented", "Tool path length and finishing time of the whole surface "
+                       "with one tool against the regions with their own tools (stacked per region)."),
+    "K_map.png": ("Gaussian curvature", "K = k1 k2 of the fitted surface at every point (1/mm²); saddles "
+                  "are K < 0."),
+    "H_map.png": ("Mean curvature", "H = (k1 + k2) / 2 (1/mm), positive where the surface is concave "
+                  "(upward normal)."),
+    "deviation.png": ("Fit deviation", "Measured z minus the fitted surface at every point (µm): noise "
+                      "should look like noise."),
+}
+
+
+# ------------------------------------------------------------------------------------------------
+# the data
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class PlotData:
+    """What the plots are drawn from (built by :mod:`freeseg_cad.report`).
+
+    Attributes
+    ----------
+    manifest : dict
+        The manifest (DESIGN.md); ``regions``, ``segmentation``, ``classification`` and
+        ``comparison`` are read.
+    regions : list of dict
+        ``manifest["regions"]`` (the dict entries), in order.
+    u, v : (n,) float
+        Parameters of every point, mm.
+    kind_code : (n,) int
+        Index into :data:`~freeseg_cad.constants.KINDS`, -1 for an unknown kind.
+    region_code : (n,) int
+        Index into ``regions``, -1 for none.
+    columns : dict of (n,) float
+        ``K`` (1/mm²), ``H`` (1/mm), ``z`` (mm) and ``z_fit`` (mm) when known.
+    grid : GridLayout or None
+        The regular grid of (u, v) (:func:`freeseg_cad.fit.detect_grid`), None when scattered.
+    colours : dict
+        Kind name -> RGB in [0, 1].
+    """
+
+    manifest: dict
+    regions: list
+    u: np.ndarray
+    v: np.ndarray
+    kind_code: np.ndarray
+    region_code: np.ndarray
+    columns: dict
+    grid: object | None
+    colours: dict
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def n(self) -> int:
+        return len(self.u)
+
+    def segmentation(self) -> dict:
+        seg = self.manifest.get("segmentation")
+        return seg if isinstance(seg, dict) else {}
+
+    def region_centroid(self, i: int):
+        c = self.regions[i].get("centroid_uv")
+        if isinstance(c, (list, tuple)) and len(c) == 2 and all(isinstance(x, (int, float)) for x in c):
+            return float(c[0]), float(c[1])
+        if "centroids" not in self._cache:  # every region's mean (u, v) at once
+            m = self.region_code >= 0
+            cnt = np.bincount(self.region_code[m], minlength=len(self.regions)).astype(float)
+            su = np.bincount(self.region_code[m], self.u[m], minlength=len(self.regions))
+            sv = np.bincount(self.region_code[m], self.v[m], minlength=len(self.regions))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                self._cache["centroids"] = (su / cnt, sv / cnt, cnt)
+        su, sv, cnt = self._cache["centroids"]
+        return None if cnt[i] == 0 else (float(su[i]), float(sv[i]))
+
+    def outlines(self, i: int):
+        rings = self.regions[i].get("outline_uv")
+        try:
+            out = [np.asarray(r, float).reshape(-1, 2) for r in rings or []]
+        except (TypeError, ValueError):
+            return None
+        return out or None
+
+
+def _sites(raw) -> list[tuple[float, float, str, str]] | None:
+    """``[{"uv": [u, v], "kind": k, "region": id}, ...]`` -> tuples; None if absent or malformed."""
+    if not isinstance(raw, list) or not raw:
+        return None
+    out = []
+    for s in raw:
+        try:
+            u, v = (float(x) for x in s["uv"])
+        except (TypeError, KeyError, ValueError):
+            return None
+        out.append((u, v, str(s.get("kind", "")), str(s.get("region", ""))))
+    return out
+
+
+def _cam(r: dict) -> dict:
+    return r.get("cam") if isinstance(r.get("cam"), dict) else {}
+
+
+# ------------------------------------------------------------------------------------------------
+# rasterising the points onto the axes' pixels
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Raster:
+    """Which point each pixel shows: ``index[row, col]`` (rows along v, row 0 at v min), -1 for none.
+
+    ``exact`` is True when every grid node has its own pixel (the grid is no finer than the screen).
+    """
+
+    index: np.ndarray
+    extent: tuple[float, float, float, float]
+    exact: bool
+
+    def image(self, values: np.ndarray, fill=np.nan) -> np.ndarray:
+        """``values[index]`` per pixel, ``fill`` where no point is shown; (rows, cols)."""
+        values = np.asarray(values)
+        dtype = float if values.dtype.kind == "f" else np.result_type(values.dtype, np.asarray(fill).dtype)
+        out = np.full(self.index.shape, fill, dtype=dtype)
+        m = self.index >= 0
+        out[m] = values[self.index[m]]
+        return out
+
+    def rgba(self, codes: np.ndarray, palette: np.ndarray) -> np.ndarray:
+        """(rows, cols, 4) uint8: ``palette[codes[index]]``; codes < 0 and blank pixels transparent."""
+        lut = np.vstack([np.asarray(palette, np.uint8).reshape(-1, 4), np.array([_BLANK], np.uint8)])
+        c = self.image(codes, fill=-1).astype(np.int64)
+        c[(c < 0) | (c >= len(lut) - 1)] = len(lut) - 1
+        return lut[c]
+
+
+def _grid_extent(grid) -> tuple[float, float, float, float]:
+    du = (grid.x[-1] - grid.x[0]) / max(len(grid.x) - 1, 1)
+    dv = (grid.y[-1] - grid.y[0]) / max(len(grid.y) - 1, 1)
+    return tuple(float(e) for e in (grid.x[0] - du / 2, grid.x[-1] + du / 2,
+                                    grid.y[0] - dv / 2, grid.y[-1] + dv / 2))
+
+
+def map_extent(d: PlotData) -> tuple[float, float, float, float]:
+    """The (u0, u1, v0, v1) the maps show, mm: the grid's cells, or the points' bounding box."""
+    if d.grid is not None:
+        return _grid_extent(d.grid)
+    return float(d.u.min()), float(d.u.max()), float(d.v.min()), float(d.v.max())
+
+
+def raster(d: PlotData, width_px: int, height_px: int) -> Raster:
+    """The points on an image of at most ``width_px`` x ``height_px`` pixels over :func:`map_extent`.
+
+    Nearest-neighbour, never averaged (a kind or a region id has no mean; the deviation map keeps
+    the points' own scatter). On a grid: the node nearest to each pixel centre, by index arithmetic;
+    scattered: a KD-tree query per pixel.
+    """
+    key = ("raster", width_px, height_px)
+    if key in d._cache:
+        return d._cache[key]
+    ext = map_extent(d)
+    g = d.grid
+    if g is not None:
+        nx, ny = len(g.x), len(g.y)
+        node = np.full((ny, nx), -1, dtype=np.int64)
+        node[g.iy, g.ix] = np.arange(d.n)
+        nu, nv = min(nx, max(width_px, 1)), min(ny, max(height_px, 1))
+        cols = ((np.arange(nu) + 0.5) * (nx / nu)).astype(np.int64)
+        rows = ((np.arange(nv) + 0.5) * (ny / nv)).astype(np.int64)
+        out = Raster(node[np.ix_(rows, cols)], ext, nu == nx and nv == ny)
+    else:
+        from scipy.spatial import cKDTree
+
+        u0, u1, v0, v1 = ext
+        span = max(u1 - u0, v1 - v0, 1e-9)
+        nb = float(np.clip(1.5 * math.sqrt(d.n), 60, max(width_px, height_px, 1)))
+        h = max(span / nb, (u1 - u0) / max(width_px, 1), (v1 - v0) / max(height_px, 1))
+        nu, nv = max(int(math.ceil((u1 - u0) / h)), 1), max(int(math.ceil((v1 - v0) / h)), 1)
+        cu = u0 + (np.arange(nu) + 0.5) * (u1 - u0) / nu
+        cv = v0 + (np.arange(nv) + 0.5) * (v1 - v0) / nv
+        centres = np.column_stack([np.tile(cu, nv), np.repeat(cv, nu)])
+        spacing = math.sqrt(max((u1 - u0) * (v1 - v0), h * h) / d.n)
+        dist, i = cKDTree(np.column_stack([d.u, d.v])).query(
+            centres, distance_upper_bound=max(2.0 * spacing, 1.5 * h))
+        i = np.where(np.isfinite(dist), i, -1).reshape(nv, nu)
+        out = Raster(i.astype(np.int64), ext, False)
+    d._cache[key] = out
+    return out
+
+
+def label_segments(labels: np.ndarray, extent) -> np.ndarray:
+    """Pixel-edge segments where neighbouring pixels hold different labels (>= 0), (k, 2, 2).
+
+    Runs of edges along one pixel row or column are joined into one segment.
+    """
+    u0, u1, v0, v1 = extent
+    ny, nx = labels.shape
+    xe = np.linspace(u0, u1, nx + 1)
+    ye = np.linspace(v0, v1, ny + 1)
+    out = []
+    # vertical edges between columns c and c + 1, runs along rows
+    diff = (labels[:, :-1] != labels[:, 1:]) & (labels[:, :-1] >= 0) & (labels[:, 1:] >= 0)
+    c, r0, r1 = _runs(diff.T)
+    out.append(np.stack([np.column_stack([xe[c + 1], ye[r0]]), np.column_stack([xe[c + 1], ye[r1]])], 1))
+    # horizontal edges between rows r and r + 1, runs along columns
+    diff = (labels[:-1, :] != labels[1:, :]) & (labels[:-1, :] >= 0) & (labels[1:, :] >= 0)
+    r, c0, c1 = _runs(diff)
+    out.append(np.stack([np.column_stack([xe[c0], ye[r + 1]]), np.column_stack([xe[c1], ye[r + 1]])], 1))
+    return np.concatenate(out, axis=0)
+
+
+def _runs(mask: np.ndarray):
+    """Runs of True along the rows of ``mask``: (row, first, one past last) index arrays."""
+    p = np.zeros((mask.shape[0], mask.shape[1] + 2), dtype=np.int8)
+    p[:, 1:-1] = mask
+    dp = np.diff(p, axis=1)
+    rs, starts = np.nonzero(dp == 1)
+    _, stops = np.nonzero(dp == -1)  # row-major order: the k-th stop closes the k-th start
+    return rs, starts, stops
+
+
+# ------------------------------------------------------------------------------------------------
+# figures
+# ------------------------------------------------------------------------------------------------
+def _new_figure(w: float, h: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _write_png(fig, path: Path) -> None:
+    """The canvas as drawn, cropped to what is drawn on it (plus a margin), as an RGB PNG.
+
+    The same picture as ``savefig(bbox_inches="tight")``, which draws the figure twice (once to
+    measure); the canvas has to be large enough for everything (the map canvas is).
+    """
+    from PIL import Image
+
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    rgb = rgba[..., :3]
+    ink = rgba.view(np.uint32)[..., 0] != np.uint32(0xFFFFFFFF)  # not opaque white
+    rows, cols = np.nonzero(ink.any(axis=1))[0], np.nonzero(ink.any(axis=0))[0]
+    pad = int(round(_PAD_IN * fig.dpi))
+    if len(rows):
+        r0, r1 = max(rows[0] - pad, 0), min(rows[-1] + 1 + pad, rgb.shape[0])
+        c0, c1 = max(cols[0] - pad, 0), min(cols[-1] + 1 + pad, rgb.shape[1])
+        rgb = rgb[r0:r1, c0:c1]
+    Image.fromarray(np.ascontiguousarray(rgb)).save(path, format="PNG", compress_level=_PNG_LEVEL,
+                                                    dpi=(fig.dpi, fig.dpi))
+
+
+def _save(fig, path: Path) -> None:
+    """Draw the whole figure once and write it (:func:`_write_png`)."""
+    fig.canvas.draw()
+    _write_png(fig, path)
+
+
+class _Maps:
+    """One canvas for every map: the frame (axes, ticks, axis labels) is drawn once.
+
+    Each map adds its artists (image, outlines, labels, legend, colour bar), :meth:`save` draws
+    just those over a copy of the frame (matplotlib's blitting: ``copy_from_bbox`` /
+    ``restore_region`` / ``draw_artist``) and removes them again: the ticks are laid out once,
+    not once per map and again for the tight bounding box.
+    """
+
+    def __init__(self, d: PlotData):
+        self.d = d
+        self.extent = u0, u1, v0, v1 = map_extent(d)
+        self.fig = fig = _new_figure(*_MAP_CANVAS_IN)
+        w, h = fig.get_size_inches() * fig.dpi
+        x, y, bw, bh = _MAP_AXES_PX
+        self.ax = ax = fig.add_axes((x / w, y / h, bw / w, bh / h))
+        ax.set_aspect("equal")
+        ax.set_xlim(u0, u1)
+        ax.set_ylim(v0, v1)
+        ax.set_autoscale_on(False)
+        ax.set_xlabel("u = x (mm)")
+        ax.set_ylabel("v = y (mm)")
+        fig.canvas.draw()
+        self.frame = fig.canvas.copy_from_bbox(fig.bbox)
+        self.base = set(ax.get_children())
+        bb = ax.get_position()
+        self.raster = raster(d, int(round(bb.width * w)), int(round(bb.height * h)))
+        self.cbar, self.cbar_on = None, False
+
+    def axes(self, title: str):
+        self.ax.set_title(title, fontsize=10)
+        return self.ax
+
+    def show(self, img, **kw):
+        return self.ax.imshow(img, origin="lower", extent=self.extent, interpolation="nearest", **kw)
+
+    def colorbar(self, norm, cmap, *, ticks, format, label: str):
+        """The colour bar right of the map, for this map only (one bar, updated from map to map)."""
+        from matplotlib.cm import ScalarMappable
+
+        sm = ScalarMappable(norm=norm, cmap=cmap)
+        if self.cbar is None:
+            bb = self.ax.get_position()
+            cax = self.fig.add_axes((bb.x1 + 0.025, bb.y0 + 0.075 * bb.height, 0.025, 0.85 * bb.height))
+            self.cbar = self.fig.colorbar(sm, cax=cax, extend="both")
+        else:
+            self.cbar.update_normal(sm)
+        cb = self.cbar
+        if ticks is not None:
+            cb.set_ticks(ticks)
+        if format is not None:
+            cb.formatter = format
+        cb.minorticks_off()
+        cb.set_label(label)
+        self.cbar_on = True
+        return cb
+
+    def save(self, path: Path) -> None:
+        fig, ax = self.fig, self.ax
+        fig.canvas.restore_region(self.frame)
+        new = [a for a in ax.get_children() if a not in self.base]
+        # the image covers half of each spine: draw them again, in z-order with the rest
+        for a in sorted([*new, *ax.spines.values(), ax.title], key=lambda a: a.get_zorder()):
+            fig.draw_artist(a)
+        if self.cbar_on:
+            fig.draw_artist(self.cbar.ax)
+        _write_png(fig, path)
+        for a in new:
+            a.remove()
+        ax.set_title("")
+        self.cbar_on = False
+
+
+def _side_legend(ax, **kw) -> None:
+    """A legend right of the axes (the bounding box of the PNG takes it in)."""
+    if "handles" not in kw and not ax.get_legend_handles_labels()[0]:
+        return
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8, frameon=False,
+              title_fontsize=8, **kw)
+
+
+def _lighten(rgb, f: float = 0.55):
+    return tuple(1.0 - (1.0 - c) * (1.0 - f) for c in rgb[:3])
+
+
+def _rgba8(rgb, alpha: float = 1.0) -> tuple[int, int, int, int]:
+    return tuple(int(round(255 * c)) for c in (*tuple(rgb)[:3], alpha))
+
+
+def _kind_palette(d: PlotData, lighten: float = 0.0) -> np.ndarray:
+    return np.array([_rgba8(_lighten(d.colours[k], lighten)) for k in KINDS], np.uint8)
+
+
+def _draw_boundaries(ax, d: PlotData, r: Raster, colour="black", lw=0.9) -> str:
+    """Region outlines (one LineCollection); from the pixels when the manifest has none."""
+    from matplotlib.collections import LineCollection
+
+    rings = [d.outlines(i) for i in range(len(d.regions))]
+    if d.regions and all(x is not None for x in rings):
+        lines = [np.vstack([ring, ring[:1]]) for rs in rings for ring in rs]
+        ax.add_collection(LineCollection(lines, colors=colour, linewidths=lw))
+        return "outline"
+    segs = label_segments(r.image(d.region_code, fill=-1), r.extent)
+    if len(segs):
+        ax.add_collection(LineCollection(segs, colors=colour, linewidths=lw * 0.8))
+    return "pixels"
+
+
+def _label_regions(ax, d: PlotData, text=None) -> None:
+    n = max(len(d.regions), 1)
+    fs = float(np.clip(10.0 - n / 8.0, 5.0, 9.0))
+    for i, reg in enumerate(d.regions):
+        c = d.region_centroid(i)
+        if c is None:
+            continue
+        ax.text(*c, text(reg) if text else reg.get("id"), ha="center", va="center", fontsize=fs,
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.75})
+
+
+def _kind_legend(ax, d: PlotData, *, fractions=True) -> None:
+    from matplotlib.patches import Patch
+
+    fr = (d.manifest.get("classification") or {}).get("fractions") or {}
+    handles = []
+    for name in KINDS:
+        share = fr.get(name)
+        if share is None:
+            share = float(np.mean(d.kind_code == KINDS.index(name)))
+        label = f"{name} ({share:.1%})" if fractions else name
+        handles.append(Patch(facecolor=d.colours[name], edgecolor="black", linewidth=0.4, label=label))
+    _side_legend(ax, handles=handles)
+
+
+# ------------------------------------------------------------------------------------------------
+# the plots
+# ------------------------------------------------------------------------------------------------
+def _plot_kinds(mp: _Maps, path: Path) -> None:
+    d = mp.d
+    ax = mp.axes("Kind of every point (upward normal)")
+    r = mp.raster
+    mp.show(r.rgba(d.kind_code, _kind_palette(d)))
+    _kind_legend(ax, d)
+    mp.save(path)
+
+
+def _plot_regions(mp: _Maps, path: Path) -> None:
+    d = mp.d
+    boundary = d.segmentation().get("boundary")
+    ax = mp.axes(f"Region boundaries{f' ({boundary} mode)' if boundary else ''} over the kinds")
+    r = mp.raster
+    mp.show(r.rgba(d.kind_code, _kind_palette(d, 0.45)))
+    how = _draw_boundaries(ax, d, r)
+    sites = _sites(d.segmentation().get("sites"))
+    if sites is not None and len(sites) <= 3000:
+        ax.scatter([s[0] for s in sites], [s[1] for s in sites], s=3, c="black", linewidths=0,
+                   label="Voronoi sites")
+    _label_regions(ax, d)
+    _kind_legend(ax, d, fractions=False)
+    if how == "pixels":
+        ax.text(0.0, -0.12, "boundaries from the per-point regions (no outlines in the manifest)",
+                transform=ax.transAxes, fontsize=7, color="0.35")
+    mp.save(path)
+
+
+def _cluster_centres(d: PlotData):
+    """Cluster centres ``[(u, v, kind, label)]`` and what they are, from the best source there is."""
+    seg = d.segmentation()
+    centres = _sites(seg.get("cluster_centres"))
+    if centres is not None:
+        return centres, "cluster centres"
+    out = []
+    for rep in seg.get("clusters") or []:
+        if isinstance(rep, dict) and rep.get("kind") in KINDS:
+            for c in rep.get("centres_uv") or []:
+                if isinstance(c, (list, tuple)) and len(c) == 2:
+                    out.append((float(c[0]), float(c[1]), rep["kind"], ""))
+    if out:
+        return out, "cluster centres"
+    sites = _sites(seg.get("sites"))
+    if sites is not None:
+        return sites, "sites"
+    for i, reg in enumerate(d.regions):
+        c = d.region_centroid(i)
+        if c is not None:
+            out.append((c[0], c[1], str(reg.get("kind", "")), str(reg.get("id"))))
+    return out, "region centroids (no centres in the manifest)"
+
+
+def _plot_clusters(mp: _Maps, path: Path) -> None:
+    from matplotlib.collections import LineCollection
+    from scipy.spatial import cKDTree
+
+    d = mp.d
+    centres, what = _cluster_centres(d)
+    ck = np.array([KINDS.index(c[2]) if c[2] in KINDS else -1 for c in centres], dtype=np.int64)
+    cuv = np.array([(c[0], c[1]) for c in centres], float).reshape(-1, 2)
+    ax = mp.axes("Fuzzy c-means clusters per kind and their centres")
+    r = mp.raster
+    # hard clusters, for the points the pixels show: the nearest centre of the point's own kind
+    shown = r.index[r.index >= 0]
+    pk = d.kind_code[shown]
+    lab = np.full(len(shown), -1, dtype=np.int64)
+    for k in range(len(KINDS)):
+        sel, mine = np.nonzero(pk == k)[0], np.nonzero(ck == k)[0]
+        if len(sel) and len(mine):
+            q = np.column_stack([d.u[shown[sel]], d.v[shown[sel]]])
+            lab[sel] = mine[cKDTree(cuv[mine]).query(q)[1]]
+    img = np.full(r.index.shape, -1, dtype=np.int64)
+    img[r.index >= 0] = lab
+    # shades of the kind's colour, neighbours told apart by white lines
+    pal = np.array([_rgba8(_lighten(d.colours[KINDS[k]], (0.15, 0.4, 0.6, 0.28, 0.5)[i % 5])) if k >= 0
+                    else _BLANK for i, k in enumerate(ck)], np.uint8).reshape(-1, 4)
+    lut = np.vstack([pal, np.array([_BLANK], np.uint8)])
+    mp.show(lut[np.where(img >= 0, img, len(pal))])
+    ax.add_collection(LineCollection(label_segments(img, r.extent), colors="white", linewidths=0.6))
+    size = float(np.clip(2000.0 / max(len(centres), 1), 4.0, 30.0))
+    for k, name in enumerate(KINDS):
+        m = ck == k
+        if m.any():
+            ax.scatter(cuv[m, 0], cuv[m, 1], s=size, c=[d.colours[name]], edgecolors="black", linewidths=0.7,
+                       label=f"{name} ({int(m.sum())})", zorder=3)
+    _side_legend(ax, title=what)
+    mp.save(path)
+
+
+def _plot_tools(mp: _Maps, path: Path) -> bool:
+    from matplotlib import colormaps
+    from matplotlib.patches import Patch
+
+    d = mp.d
+    dia = [_cam(reg).get("tool_diameter_mm") for reg in d.regions]
+    if not d.regions or any(not isinstance(x, (int, float)) for x in dia):
+        return False
+    sizes = sorted(set(float(x) for x in dia))
+    cmap = colormaps["viridis"]
+    col = {s: cmap(0.15 + 0.75 * (k / max(len(sizes) - 1, 1))) for k, s in enumerate(sizes)}
+    ax = mp.axes("Ball-end tool per region (diameter)")
+    r = mp.raster
+    mp.show(r.rgba(d.region_code, np.array([_rgba8(col[float(x)]) for x in dia], np.uint8)))
+    _draw_boundaries(ax, d, r, colour="white", lw=0.8)
+    _label_regions(ax, d, text=lambda reg: f"{reg.get('id')}\n⌀{_cam(reg).get('tool_diameter_mm'):g}")
+    ids = {}
+    for reg in d.regions:
+        ids.setdefault(float(_cam(reg)["tool_diameter_mm"]), _cam(reg).get("tool_id", ""))
+    handles = [Patch(facecolor=col[s], label=f"⌀ {s:g} mm {ids.get(s) or ''}".rstrip()) for s in sizes]
+    _side_legend(ax, handles=handles, title="tool")
+    mp.save(path)
+    return True
+
+
+def _plot_comparison(d: PlotData, path: Path) -> bool:
+    c = d.manifest.get("comparison")
+    if not (isinstance(c, dict) and all(isinstance(c.get(k), dict) for k in ("whole", "segmented"))):
+        return False
+    from matplotlib.patches import Patch
+
+    w, s = c["whole"], c["segmented"]
+    fig = _new_figure(7.6, 4.2)
+    axes = fig.subplots(1, 2)
+    for ax, key, unit, scale, label in ((axes[0], "length_mm", "m", 1e-3, "tool path length"),
+                                        (axes[1], "time_s", "min", 1 / 60, "finishing time")):
+        whole = float(w.get(key) or 0.0) * scale
+        seg = float(s.get(key) or 0.0) * scale
+        ax.bar(0, whole, color="0.6", edgecolor="black", linewidth=0.5, width=0.6)
+        bottom = 0.0
+        for reg in d.regions:
+            tp = reg.get("toolpath") if isinstance(reg.get("toolpath"), dict) else {}
+            h = float(tp.get(key) or 0.0) * scale
+            if h > 0:
+                ax.bar(1, h, bottom=bottom, color=d.colours.get(str(reg.get("kind")), (0.7, 0.7, 0.7)),
+                       edgecolor="white", linewidth=0.4, width=0.6)
+                bottom += h
+        if seg > bottom * (1 + 1e-9):
+            ax.bar(1, seg - bottom, bottom=bottom, color="white", edgecolor="black", hatch="///",
+                   linewidth=0.5, width=0.6, label="transfers, tool changes")
+        ax.set_xticks([0, 1])
+        wd = w.get("tool_diameter_mm")
+        ax.set_xticklabels([f"whole\n(⌀{wd:g} mm)" if isinstance(wd, (int, float)) else "whole",
+                            f"segmented\n({len(d.regions)} regions)"])
+        ax.set_ylabel(f"{label} ({unit})")
+        red = c.get("path_reduction" if key == "length_mm" else "time_reduction")
+        top = max(whole, seg)
+        ax.text(0, whole, f"{whole:.3g}", ha="center", va="bottom", fontsize=8)
+        ax.text(1, seg, f"{seg:.3g}" + (f"\n({-red:+.1%})" if isinstance(red, (int, float)) else ""),
+                ha="center", va="bottom", fontsize=8)
+        ax.set_ylim(0, top * 1.25 if top > 0 else 1)
+        ax.set_title(label, fontsize=10)
+    handles = [Patch(facecolor=d.colours[k], label=k) for k in KINDS]
+    handles.append(Patch(facecolor="white", edgecolor="black", hatch="///", label="transfers, tool changes"))
+    fig.subplots_adjust(bottom=0.2, wspace=0.3)
+    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncols=4, fontsize=8,
+               frameon=False)
+    fig.suptitle("Whole surface with one tool vs segmented (per region, its own tool)", fontsize=10)
+    _save(fig, path)
+    return True
+
+
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _power_label(x: float, _pos=None) -> str:
+    """Tick label ``10⁻³``, ``−10²``, ``0`` in plain Unicode (mathtext costs ~40 ms per label)."""
+    if x == 0:
+        return "0"
+    e = int(round(math.log10(abs(x))))
+    sign = "−" if x < 0 else ""
+    if abs(abs(x) - 10.0 ** e) > 1e-9 * abs(x):
+        return sign + f"{abs(x):.2g}"
+    return sign + "10" + str(e).translate(_SUPERSCRIPT)
+
+
+def _plot_signed(mp: _Maps, values, path: Path, title: str, unit: str, linthresh: float | None,
+                 *, boundaries: bool = True) -> bool:
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize, SymLogNorm
+    from matplotlib.ticker import FuncFormatter
+
+    d = mp.d
+    vals = np.asarray(values, float)
+    finite = np.isfinite(vals)
+    if not finite.any():
+        return False
+    mag = np.abs(vals[finite])
+    top = float(np.percentile(mag, 99.5)) or float(mag.max()) or 1.0
+    ticks, fmt = None, None
+    if linthresh is not None:
+        lt = float(min(max(linthresh, top * 1e-4), top * 0.5))
+        norm = SymLogNorm(linthresh=lt, linscale=0.6, vmin=-top, vmax=top, base=10)
+        dec = 10.0 ** np.arange(math.ceil(math.log10(2.0 * lt)), math.floor(math.log10(top)) + 1)
+        ticks = np.r_[-dec[::-1], 0.0, dec] if len(dec) else None
+        fmt = FuncFormatter(_power_label)
+        scale = f"symmetric log scale, linear within ±{lt:.2g}"
+    else:
+        norm = Normalize(-top, top)
+        scale = "linear scale"
+    ax = mp.axes(f"{title}\n({scale}, clipped at ±{top:.2g} = 99.5th percentile of |value|)")
+    r = mp.raster
+    cmap = colormaps["RdBu_r"].with_extremes(bad=(1.0, 1.0, 1.0, 0.0))
+    # colours looked up here, once per pixel (the image of a masked array made matplotlib rescan it
+    # on every draw); the colour bar gets the same norm and map
+    mp.show(cmap(norm(np.ma.masked_invalid(r.image(vals))), bytes=True))
+    mp.colorbar(norm, cmap, ticks=ticks, format=fmt, label=unit)
+    if boundaries:
+        _draw_boundaries(ax, d, r, colour="black", lw=0.4)
+    mp.save(path)
+    return True
+
+
+def write_plots(d: PlotData, folder: Path) -> list[tuple[str, str, str]]:
+    """Draw every plot the data allows into ``folder`` (created); ``[(file, title, caption), ...]``.
+
+    In :data:`PLOT_FILES` order; ``comparison.png`` needs ``manifest["comparison"]``, ``tools.png``
+    a tool diameter for every region, ``deviation.png`` the ``z_fit`` column.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    cls = d.manifest.get("classification") or {}
+    pk = cls.get("planar_curvature_per_mm") if isinstance(cls, dict) else None
+    pk = float(pk) if isinstance(pk, (int, float)) and pk > 0 else None
+    mp = _Maps(d)
+    made = []
+
+    def add(name, ok=True):
+        if ok is not False:
+            made.append((name, *CAPTIONS[name]))
+
+    add("kind_map.png", _plot_kinds(mp, folder / "kind_map.png"))
+    add("regions.png", _plot_regions(mp, folder / "regions.png"))
+    add("clusters.png", _plot_clusters(mp, folder / "clusters.png"))
+    add("tools.png", _plot_tools(mp, folder / "tools.png"))
+    add("comparison.png", _plot_comparison(d, folder / "comparison.png"))
+    col = d.columns
+    add("K_map.png", _plot_signed(mp, col["K"], folder / "K_map.png", "Gaussian curvature K", "K (1/mm²)",
+                                  None if pk is None else pk * pk))
+    add("H_map.png", _plot_signed(mp, col["H"], folder / "H_map.png", "Mean curvature H", "H (1/mm)", pk))
+    if "z_fit" in col:
+        dev = (np.asarray(col["z"], float) - np.asarray(col["z_fit"], float)) * 1e3
+        add("deviation.png", _plot_signed(mp, dev, folder / "deviation.png",
+                                          "Deviation of the points from the fit", "z − z_fit (µm)", None,
+                                          boundaries=False))
+    return made
