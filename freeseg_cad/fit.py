@@ -226,9 +226,10 @@ def _diff_penalty(m: int, order: int = PENALTY_ORDER) -> np.ndarray:
     second derivative across the cloud's edge by up to 3e-3 /mm on ``peaks`` (a one-sided window
     extrapolates the curvature there, so its bias is of first order in the window); a heavier
     penalty weight at the border (tried: 31x) traded that bias for variance at best. The local
-    adaptation (:func:`_adapt_grid`) now sets the smoothing at the edges as elsewhere.
+    adaptation (:func:`_adapt_grid`) now sets the smoothing at the edges as elsewhere. With
+    ``m <= order`` coefficients (a single knot span: 4) the order drops to ``m - 1``.
     """
-    D = np.diff(np.eye(m), n=order, axis=0)
+    D = np.diff(np.eye(m), n=min(order, m - 1), axis=0)
     return D.T @ D
 
 

@@ -53,6 +53,25 @@ def test_quadratic_is_reproduced_exactly_whatever_the_smoothing():
         assert c.H[0] == pytest.approx(H0, rel=1e-7)
 
 
+@pytest.mark.parametrize("m", [4, 5, 7])
+@pytest.mark.parametrize("jitter", [False, True])
+def test_a_cloud_of_one_or_two_knot_spans_is_fitted(m, jitter):
+    # 4 or 5 samples per axis leave one knot span (4 coefficients): the penalty order must drop to fit them
+    rng = np.random.default_rng(m)
+    g = np.linspace(0, 10, m)
+    X, Y = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+    if jitter:
+        X, Y = X + rng.uniform(-0.1, 0.1, X.size), Y + rng.uniform(-0.1, 0.1, Y.size)
+    z = 0.01 * X**2 - 0.004 * X * Y + 0.02 * Y**2 + 0.1 * X + 3.0
+    fit = fit_surface(np.column_stack([X, Y, z]))
+    assert fit.layout == ("scattered" if jitter else "grid")
+    assert fit.max_deviation_mm < 1e-6
+    c = surface_curvature(fit.surface, np.array([5.0]), np.array([5.0]))
+    fx = fy = 0.18  # at (5, 5); fxx = 0.02, fxy = -0.004, fyy = 0.04
+    K = (0.02 * 0.04 - 0.004**2) / (1 + fx * fx + fy * fy) ** 2
+    assert c.K[0] == pytest.approx(K, rel=1e-5)
+
+
 def test_grid_detection():
     g = np.linspace(0, 10, 11)
     X, Y = (a.ravel() for a in np.meshgrid(g, g + 500.0, indexing="ij"))
