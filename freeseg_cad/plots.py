@@ -29,7 +29,7 @@ import numpy as np
 from .constants import KINDS
 
 __all__ = ["PlotData", "PLOT_FILES", "CAPTIONS", "KIND_COLOURS", "write_plots", "Raster", "raster",
-           "map_extent", "label_segments"]
+           "map_extent", "label_segments", "label_points"]
 
 #: Colour per kind (sRGB, 0..1): the STEP faces' colours, ``freeseg_cad.occ.step.KIND_COLOURS``
 #: (Okabe-Ito blue, orange, bluish green), repeated here because importing ``freeseg_cad.occ``
@@ -46,7 +46,7 @@ DPI = 110
 #: The map canvas (in) and the rectangle its axes box fits in (px from the lower left): room for
 #: the title above and a legend or colour bar on the right (the PNG is cropped to what is drawn).
 _MAP_CANVAS_IN = (9.0, 5.6)
-_MAP_AXES_PX = (110, 66, 545, 457)
+_MAP_AXES_PX = (110, 80, 545, 457)
 _PAD_IN = 0.08
 _PNG_LEVEL = 3
 _BLANK = (255, 255, 255, 0)
@@ -423,11 +423,58 @@ def _draw_boundaries(ax, d: PlotData, r: Raster, colour="black", lw=0.9) -> str:
     return "pixels"
 
 
-def _label_regions(ax, d: PlotData, text=None) -> None:
+def label_points(d: PlotData, r: Raster) -> list[tuple[float, float] | None]:
+    """Where each region's id is written, (u, v) mm; None for a region without points.
+
+    The region's centroid when it lies inside the region at least half as deep as the region's
+    deepest pixel; otherwise that deepest pixel (farthest from the region's edge and the image
+    border). The centroid of a ring lies in its hole, on the region it surrounds: its id would
+    hide that region's.
+    """
+    key = ("labels", r.index.shape)
+    if key in d._cache:
+        return d._cache[key]
+    from scipy.ndimage import distance_transform_edt
+
+    lab = r.image(d.region_code, fill=-1)
+    nv, nu = lab.shape
+    edge = np.zeros(lab.shape, bool)
+    dh, dv = lab[:, :-1] != lab[:, 1:], lab[:-1, :] != lab[1:, :]
+    edge[:, :-1] |= dh
+    edge[:, 1:] |= dh
+    edge[:-1, :] |= dv
+    edge[1:, :] |= dv
+    edge[[0, -1], :] = edge[:, [0, -1]] = True
+    depth = distance_transform_edt(~edge).ravel()
+    flat = lab.ravel()
+    pix = np.nonzero(flat >= 0)[0]
+    order = np.lexsort((depth[pix], flat[pix]))  # by region, then depth: the last of a run is the deepest
+    srt = flat[pix][order]
+    last = np.r_[np.nonzero(np.diff(srt))[0], len(srt) - 1] if len(srt) else np.array([], int)
+    deepest = {int(srt[k]): int(pix[order[k]]) for k in last}
+    u0, u1, v0, v1 = r.extent
+    out = []
+    for i in range(len(d.regions)):
+        c = d.region_centroid(i)
+        if i not in deepest:
+            out.append(c)
+            continue
+        if c is not None:
+            col = min(max(int((c[0] - u0) / (u1 - u0) * nu), 0), nu - 1)
+            row = min(max(int((c[1] - v0) / (v1 - v0) * nv), 0), nv - 1)
+            if lab[row, col] == i and depth[row * nu + col] >= 0.5 * depth[deepest[i]]:
+                out.append(c)
+                continue
+        row, col = divmod(deepest[i], nu)
+        out.append((u0 + (col + 0.5) * (u1 - u0) / nu, v0 + (row + 0.5) * (v1 - v0) / nv))
+    d._cache[key] = out
+    return out
+
+
+def _label_regions(ax, d: PlotData, r: Raster, text=None) -> None:
     n = max(len(d.regions), 1)
     fs = float(np.clip(10.0 - n / 8.0, 5.0, 9.0))
-    for i, reg in enumerate(d.regions):
-        c = d.region_centroid(i)
+    for reg, c in zip(d.regions, label_points(d, r), strict=True):
         if c is None:
             continue
         ax.text(*c, text(reg) if text else reg.get("id"), ha="center", va="center", fontsize=fs,
@@ -471,11 +518,12 @@ def _plot_regions(mp: _Maps, path: Path) -> None:
     if sites is not None and len(sites) <= 3000:
         ax.scatter([s[0] for s in sites], [s[1] for s in sites], s=3, c="black", linewidths=0,
                    label="Voronoi sites")
-    _label_regions(ax, d)
+    _label_regions(ax, d, r)
     _kind_legend(ax, d, fractions=False)
     if how == "pixels":
-        ax.text(0.0, -0.12, "boundaries from the per-point regions (no outlines in the manifest)",
-                transform=ax.transAxes, fontsize=7, color="0.35")
+        ax.annotate("boundaries from the per-point regions (no outlines in the manifest)", (0.0, 0.0),
+                    xycoords="axes fraction", xytext=(0.0, -38.0), textcoords="offset points", va="top",
+                    fontsize=7, color="0.35")  # below the axis label, whatever the box's height
     mp.save(path)
 
 
@@ -555,7 +603,7 @@ def _plot_tools(mp: _Maps, path: Path) -> bool:
     r = mp.raster
     mp.show(r.rgba(d.region_code, np.array([_rgba8(col[float(x)]) for x in dia], np.uint8)))
     _draw_boundaries(ax, d, r, colour="white", lw=0.8)
-    _label_regions(ax, d, text=lambda reg: f"{reg.get('id')}\n⌀{_cam(reg).get('tool_diameter_mm'):g}")
+    _label_regions(ax, d, r, text=lambda reg: f"{reg.get('id')}\n⌀{_cam(reg).get('tool_diameter_mm'):g}")
     ids = {}
     for reg in d.regions:
         ids.setdefault(float(_cam(reg)["tool_diameter_mm"]), _cam(reg).get("tool_id", ""))

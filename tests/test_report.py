@@ -275,3 +275,124 @@ def test_degrades_without_outlines_and_sites(run, tmp_path):
     if has_outlines:  # the exact outlines and the pixel boundaries are different drawings
         assert a.shape != b.shape or np.abs(a - b).mean() > 0.1
     assert math.isfinite(b.mean())
+
+
+def test_kind_colours_are_the_step_colours():
+    """The report's palette (kept out of freeseg_cad.occ: a rebuild loads no OpenCascade) is the STEP one."""
+    from freeseg_cad.occ.step import KIND_COLOURS as STEP_COLOURS
+    from freeseg_cad.plots import KIND_COLOURS
+
+    assert KIND_COLOURS == STEP_COLOURS
+
+
+def _fine_grid_data(nx=1000, ny=700, pitch=0.1):
+    """A 7e5-point grid finer than the screen, kinds by an analytic rule: convex for u < 30 mm,
+    concave in the disc of radius 15 mm about (60, 35), saddle elsewhere."""
+    from freeseg_cad.constants import KINDS
+    from freeseg_cad.fit import detect_grid
+    from freeseg_cad.plots import KIND_COLOURS, PlotData
+
+    gu, gv = np.meshgrid(np.arange(nx) * pitch, np.arange(ny) * pitch)
+    u, v = gu.ravel(), gv.ravel()
+    kind = np.full(u.shape, KINDS.index("saddle"))
+    kind[u < 30.0] = KINDS.index("convex")
+    kind[(u - 60.0) ** 2 + (v - 35.0) ** 2 < 15.0**2] = KINDS.index("concave")
+    z = 1e-3 * np.sin(u) * np.cos(v)
+    d = PlotData(manifest={"regions": []}, regions=[], u=u, v=v, kind_code=kind,
+                 region_code=np.full(u.shape, -1), columns={"K": z, "H": -z, "z": z, "z_fit": 0.9 * z},
+                 grid=detect_grid(np.column_stack([u, v])), colours=dict(KIND_COLOURS))
+    return d, kind
+
+
+def test_rasters_are_the_nearest_points_at_screen_resolution():
+    """A grid finer than the axes is shown node-nearest-to-pixel-centre, one pixel per screen pixel."""
+    from freeseg_cad.plots import raster
+
+    d, _ = _fine_grid_data()
+    r = raster(d, 457, 320)
+    assert r.index.shape == (320, 457) and not r.exact and (r.index >= 0).all()
+    u0, u1, v0, v1 = r.extent
+    assert (u0, u1, v0, v1) == pytest.approx((-0.05, 99.95, -0.05, 69.95))
+    cu = u0 + (np.arange(457) + 0.5) * (u1 - u0) / 457
+    cv = v0 + (np.arange(320) + 0.5) * (v1 - v0) / 320
+    assert np.abs(d.u[r.index] - cu[None, :]).max() <= 0.05 + 1e-9  # half the pitch: the nearest node
+    assert np.abs(d.v[r.index] - cv[:, None]).max() <= 0.05 + 1e-9
+    small = raster(d, 5000, 5000)  # a grid coarser than the screen: one pixel per node, exactly
+    assert small.exact and small.index.shape == (700, 1000)
+    assert np.array_equal(np.sort(small.index.ravel()), np.arange(d.n))
+
+
+def test_scattered_raster_shows_the_nearest_point():
+    from scipy.spatial import cKDTree
+
+    from freeseg_cad.plots import PlotData, raster
+
+    rng = np.random.default_rng(3)
+    uv = rng.uniform(0, 50, size=(3000, 2))
+    d = PlotData(manifest={"regions": []}, regions=[], u=uv[:, 0], v=uv[:, 1], kind_code=np.zeros(3000, int),
+                 region_code=np.full(3000, -1), columns={}, grid=None, colours={})
+    r = raster(d, 300, 300)
+    assert max(r.index.shape) <= 300 and (r.index >= 0).mean() > 0.99
+    u0, u1, v0, v1 = r.extent
+    nv, nu = r.index.shape
+    cu, cv = np.meshgrid(u0 + (np.arange(nu) + 0.5) * (u1 - u0) / nu,
+                         v0 + (np.arange(nv) + 0.5) * (v1 - v0) / nv)
+    want = cKDTree(uv).query(np.column_stack([cu.ravel(), cv.ravel()]))[1].reshape(nv, nu)
+    shown = r.index >= 0
+    assert np.array_equal(r.index[shown], want[shown])
+
+
+def test_kind_map_png_shows_the_kinds(tmp_path):
+    """The kind map of a grid finer than the screen: bounded PNGs, kind colours in the points' shares."""
+    from freeseg_cad.constants import KINDS
+    from freeseg_cad.plots import KIND_COLOURS, write_plots
+
+    d, kind = _fine_grid_data()
+    made = [m[0] for m in write_plots(d, tmp_path)]
+    assert made == ["kind_map.png", "regions.png", "clusters.png", "K_map.png", "H_map.png", "deviation.png"]
+    for name in made:
+        _check_png(tmp_path / name)
+    with PIL.open(tmp_path / "kind_map.png") as im:
+        assert im.size[0] <= 800 and im.size[1] <= 600  # the map is drawn at the figure's pixels
+        a = np.asarray(im.convert("RGB")).astype(int)
+    counts, cols = {}, {}
+    for name in KINDS:
+        rgb = np.round(255 * np.asarray(KIND_COLOURS[name])).astype(int)
+        hit = np.all(a == rgb, axis=2)
+        counts[name] = int(hit.sum())
+        cols[name] = float(np.nonzero(hit)[1].mean())
+    total = sum(counts.values())
+    assert total > 0.8 * 545 * 381  # the map's box at 110 dpi, minus the frame: ~all map pixels
+    for code, name in enumerate(KINDS):
+        assert counts[name] / total == pytest.approx(np.mean(kind == code), abs=0.01), name
+    assert cols["convex"] < min(cols["saddle"], cols["concave"])  # convex on the left (u < 30 mm)
+
+
+def test_power_tick_labels():
+    from freeseg_cad.plots import _power_label
+
+    got = [_power_label(x) for x in (0.0, 1e-3, -100.0, 10.0, 2.5e-3)]
+    assert got == ["0", "10⁻³", "−10²", "10¹", "0.0025"]
+
+
+def test_region_labels_lie_in_their_regions():
+    """A ring's centroid is in its hole: its id goes inside the ring, not over the region it surrounds."""
+    from freeseg_cad.fit import detect_grid
+    from freeseg_cad.plots import KIND_COLOURS, PlotData, label_points, raster
+
+    gu, gv = np.meshgrid(np.arange(201) * 0.5, np.arange(201) * 0.5)
+    u, v = gu.ravel(), gv.ravel()
+
+    def region(pu, pv):
+        rr = np.hypot(np.asarray(pu) - 50.0, np.asarray(pv) - 50.0)
+        return np.where(rr < 10.0, 0, np.where(rr < 20.0, 1, 2))
+
+    regions = [{"id": "DISC"}, {"id": "RING"}, {"id": "REST"}]
+    d = PlotData(manifest={"regions": regions}, regions=regions, u=u, v=v, kind_code=np.zeros(u.shape, int),
+                 region_code=region(u, v), columns={}, grid=detect_grid(np.column_stack([u, v])),
+                 colours=dict(KIND_COLOURS))
+    pts = label_points(d, raster(d, 457, 457))
+    assert d.region_centroid(1) == pytest.approx((50.0, 50.0), abs=1e-9)  # in the disc
+    assert [int(region(*p)) for p in pts] == [0, 1, 2]
+    assert pts[0] == pytest.approx((50.0, 50.0), abs=1e-9)  # a centroid well inside stays
+    assert 11.0 < np.hypot(pts[1][0] - 50.0, pts[1][1] - 50.0) < 19.0  # inside the ring, off its edges
