@@ -423,15 +423,15 @@ def _draw_boundaries(ax, d: PlotData, r: Raster, colour="black", lw=0.9) -> str:
     return "pixels"
 
 
-def label_points(d: PlotData, r: Raster) -> list[tuple[float, float] | None]:
+def label_points(d: PlotData, r: Raster, *, clear_px: float = 8.0) -> list[tuple[float, float] | None]:
     """Where each region's id is written, (u, v) mm; None for a region without points.
 
-    The region's centroid when it lies inside the region at least half as deep as the region's
-    deepest pixel; otherwise that deepest pixel (farthest from the region's edge and the image
-    border). The centroid of a ring lies in its hole, on the region it surrounds: its id would
-    hide that region's.
+    The region's centroid when it lies inside the region, ``clear_px`` raster pixels (or half the
+    region's greatest depth) from its edge; otherwise the region's deepest pixel (farthest from
+    its edge and the image border). The centroid of a ring lies in its hole, on the region it
+    surrounds: its id would hide that region's.
     """
-    key = ("labels", r.index.shape)
+    key = ("labels", r.index.shape, clear_px)
     if key in d._cache:
         return d._cache[key]
     from scipy.ndimage import distance_transform_edt
@@ -462,7 +462,7 @@ def label_points(d: PlotData, r: Raster) -> list[tuple[float, float] | None]:
         if c is not None:
             col = min(max(int((c[0] - u0) / (u1 - u0) * nu), 0), nu - 1)
             row = min(max(int((c[1] - v0) / (v1 - v0) * nv), 0), nv - 1)
-            if lab[row, col] == i and depth[row * nu + col] >= 0.5 * depth[deepest[i]]:
+            if lab[row, col] == i and depth[row * nu + col] >= min(0.5 * depth[deepest[i]], clear_px):
                 out.append(c)
                 continue
         row, col = divmod(deepest[i], nu)
@@ -474,7 +474,8 @@ def label_points(d: PlotData, r: Raster) -> list[tuple[float, float] | None]:
 def _label_regions(ax, d: PlotData, r: Raster, text=None) -> None:
     n = max(len(d.regions), 1)
     fs = float(np.clip(10.0 - n / 8.0, 5.0, 9.0))
-    for reg, c in zip(d.regions, label_points(d, r), strict=True):
+    clear = max(round(8.0 * r.index.shape[1] / max(ax.get_window_extent().width, 1.0)), 1)  # 8 px, in cells
+    for reg, c in zip(d.regions, label_points(d, r, clear_px=clear), strict=True):
         if c is None:
             continue
         ax.text(*c, text(reg) if text else reg.get("id"), ha="center", va="center", fontsize=fs,
