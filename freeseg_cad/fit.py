@@ -525,12 +525,13 @@ def _adapt_scattered(factor, rhs, A, ku, kv, shape, sigma, n_noise: int = ADAPT_
     K = len(ADAPT_FACTORS)
     est = np.empty((K, 3, Ex[0].shape[0], Ey[0].shape[0]))
     sd = np.empty_like(est)
-    Cs = []
-    for k, f in enumerate(ADAPT_FACTORS):
-        lu = factor(f)
+    Cs = [None] * K
+    # the GCV weight (factor 1) first: its factorisation is the one at hand
+    for k in sorted(range(K), key=lambda k: abs(np.log(ADAPT_FACTORS[k]))):
+        lu = factor(ADAPT_FACTORS[k])
         C = lu.solve(rhs).reshape(m0, m1)
         N = lu.solve(noise).T.reshape(n_noise, m0, m1)
-        Cs.append(C)
+        Cs[k] = C
         for c, (a, b) in enumerate(((2, 0), (1, 1), (0, 2))):
             est[k, c] = Ex[a] @ C @ Ey[b].T
             var = np.mean((Ex[a] @ N @ Ey[b].T) ** 2, axis=0)
