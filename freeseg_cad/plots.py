@@ -1,4 +1,4 @@
-"""The report's plots: :class:`PlotData` -> ``plots/*.png`` (matplotlib object API, Agg, no OCP).
+"""The report's plots: :class:`freeseg_cad.report.PlotData` -> ``plots/*.png`` (matplotlib, no OCP).
 
 Matplotlib is imported inside the functions, through its object API (``Figure`` with an Agg
 canvas): no pyplot, no global backend switch, nothing changes for a host application that runs
@@ -11,34 +11,30 @@ coarser than the screen), a scattered cloud the nearest point (pixels farther th
 spacing from every point stay blank). Kind, region and tool colours are looked up in small
 palettes (uint8), region outlines are one ``LineCollection``.
 
-Speed (1e6-point grid, 1001 x 1001, on a shared 2-core machine): drawing 1001² images that
-matplotlib resampled, twice per figure (``bbox_inches="tight"`` draws once to measure), mathtext
-tick labels of the log colour bars and a fresh text cache for every figure took ~5 s for the 7
-plots; raster at the box's pixels, one figure reused (its renderer keeps the text metrics), the
-bounding box measured without drawing, and plain Unicode tick labels take ~0.5 s.
+Speed (1e6-point grid, 1001 x 1001, shared 2-core machine, best of 3): 1001² images that
+matplotlib resampled, every figure drawn twice (``bbox_inches="tight"`` draws once to measure),
+ticks laid out per figure and mathtext tick labels on the log colour bars (~1 s of parsing) took
+4.7 s for the 7 plots and the page; rasters at the axes' pixels, colours looked up in uint8
+palettes, the frame drawn once for all maps (:class:`_Maps`), PNGs cropped from the one drawing
+and plain Unicode tick labels take ~0.7 s (plus ~0.35 s to import matplotlib on the first call).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .constants import KINDS
 
-__all__ = ["PlotData", "PLOT_FILES", "CAPTIONS", "KIND_COLOURS", "write_plots", "Raster", "raster",
-           "map_extent", "label_segments", "label_points"]
+if TYPE_CHECKING:  # the plots' input is gathered by the report
+    from .report import PlotData
 
-#: Colour per kind (sRGB, 0..1): the STEP faces' colours, ``freeseg_cad.occ.step.KIND_COLOURS``
-#: (Okabe-Ito blue, orange, bluish green), repeated here because importing ``freeseg_cad.occ``
-#: loads OpenCascade (~0.9 s) and a rebuild loads none; tests/test_report.py checks the two agree.
-KIND_COLOURS: dict[str, tuple[float, float, float]] = {
-    "convex": (0.0, 0.447, 0.698),
-    "concave": (0.902, 0.624, 0.0),
-    "saddle": (0.0, 0.620, 0.451),
-}
+__all__ = ["PLOT_FILES", "write_plots", "Raster", "raster", "map_extent", "label_segments", "label_points"]
+
 #: Every plot the report can hold, in page order (a plot without its data is left out).
 PLOT_FILES = ("kind_map.png", "regions.png", "clusters.png", "tools.png", "comparison.png",
               "K_map.png", "H_map.png", "deviation.png")
@@ -51,97 +47,9 @@ _PAD_IN = 0.08
 _PNG_LEVEL = 3
 _BLANK = (255, 255, 255, 0)
 
-CAPTIONS = {  # file: (title, caption)
-    "kind_map.png": ("Kinds", "Convex (including planar), concave and saddle points, from the signs of "
-                     "K and H of the fitted surface."),
-    "regions.png": ("Regions", "Region boundaries (Voronoi cells of the sites, merged per kind in the "
-                    "refined mode) over the kind map, with the region ids."),
-    "clusters.png": ("Clusters", "Every point in the shade of its nearest cluster centre of its own kind "
-                     "(its largest fuzzy membership: the clustering runs on u, v), and the centres, "
-                     "coloured by kind."),
-    "tools.png": ("Tools", "The ball-end mill chosen for every region (gouge-free: its radius stays under "
-                  "the region's smallest concave radius)."),
-    "comparison.png": ("Whole vs segmented", "Tool path length and finishing time of the whole surface "
-                       "with one tool against the regions with their own tools (stacked per region)."),
-    "K_map.png": ("Gaussian curvature", "K = k1 k2 of the fitted surface at every point (1/mm²); saddles "
-                  "are K < 0."),
-    "H_map.png": ("Mean curvature", "H = (k1 + k2) / 2 (1/mm), positive where the surface is concave "
-                  "(upward normal)."),
-    "deviation.png": ("Fit deviation", "Measured z minus the fitted surface at every point (µm): noise "
-                      "should look like noise."),
-}
-
-
 # ------------------------------------------------------------------------------------------------
-# the data
+# manifest pieces
 # ------------------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class PlotData:
-    """What the plots are drawn from (built by :mod:`freeseg_cad.report`).
-
-    Attributes
-    ----------
-    manifest : dict
-        The manifest (DESIGN.md); ``regions``, ``segmentation``, ``classification`` and
-        ``comparison`` are read.
-    regions : list of dict
-        ``manifest["regions"]`` (the dict entries), in order.
-    u, v : (n,) float
-        Parameters of every point, mm.
-    kind_code : (n,) int
-        Index into :data:`~freeseg_cad.constants.KINDS`, -1 for an unknown kind.
-    region_code : (n,) int
-        Index into ``regions``, -1 for none.
-    columns : dict of (n,) float
-        ``K`` (1/mm²), ``H`` (1/mm), ``z`` (mm) and ``z_fit`` (mm) when known.
-    grid : GridLayout or None
-        The regular grid of (u, v) (:func:`freeseg_cad.fit.detect_grid`), None when scattered.
-    colours : dict
-        Kind name -> RGB in [0, 1].
-    """
-
-    manifest: dict
-    regions: list
-    u: np.ndarray
-    v: np.ndarray
-    kind_code: np.ndarray
-    region_code: np.ndarray
-    columns: dict
-    grid: object | None
-    colours: dict
-    _cache: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def n(self) -> int:
-        return len(self.u)
-
-    def segmentation(self) -> dict:
-        seg = self.manifest.get("segmentation")
-        return seg if isinstance(seg, dict) else {}
-
-    def region_centroid(self, i: int):
-        c = self.regions[i].get("centroid_uv")
-        if isinstance(c, (list, tuple)) and len(c) == 2 and all(isinstance(x, (int, float)) for x in c):
-            return float(c[0]), float(c[1])
-        if "centroids" not in self._cache:  # every region's mean (u, v) at once
-            m = self.region_code >= 0
-            cnt = np.bincount(self.region_code[m], minlength=len(self.regions)).astype(float)
-            su = np.bincount(self.region_code[m], self.u[m], minlength=len(self.regions))
-            sv = np.bincount(self.region_code[m], self.v[m], minlength=len(self.regions))
-            with np.errstate(invalid="ignore", divide="ignore"):
-                self._cache["centroids"] = (su / cnt, sv / cnt, cnt)
-        su, sv, cnt = self._cache["centroids"]
-        return None if cnt[i] == 0 else (float(su[i]), float(sv[i]))
-
-    def outlines(self, i: int):
-        rings = self.regions[i].get("outline_uv")
-        try:
-            out = [np.asarray(r, float).reshape(-1, 2) for r in rings or []]
-        except (TypeError, ValueError):
-            return None
-        return out or None
-
-
 def _sites(raw) -> list[tuple[float, float, str, str]] | None:
     """``[{"uv": [u, v], "kind": k, "region": id}, ...]`` -> tuples; None if absent or malformed."""
     if not isinstance(raw, list) or not raw:
@@ -712,8 +620,8 @@ def _plot_signed(mp: _Maps, values, path: Path, title: str, unit: str, linthresh
     return True
 
 
-def write_plots(d: PlotData, folder: Path) -> list[tuple[str, str, str]]:
-    """Draw every plot the data allows into ``folder`` (created); ``[(file, title, caption), ...]``.
+def write_plots(d: PlotData, folder: Path) -> list[str]:
+    """Draw every plot the data allows into ``folder`` (created); the file names.
 
     In :data:`PLOT_FILES` order; ``comparison.png`` needs ``manifest["comparison"]``, ``tools.png``
     a tool diameter for every region, ``deviation.png`` the ``z_fit`` column.
@@ -728,7 +636,7 @@ def write_plots(d: PlotData, folder: Path) -> list[tuple[str, str, str]]:
 
     def add(name, ok=True):
         if ok is not False:
-            made.append((name, *CAPTIONS[name]))
+            made.append(name)
 
     add("kind_map.png", _plot_kinds(mp, folder / "kind_map.png"))
     add("regions.png", _plot_regions(mp, folder / "regions.png"))

@@ -1,10 +1,10 @@
 """The OUTDIR report: ``report.html`` and ``plots/*.png`` (no OCP).
 
-:func:`write_report` gathers the plot data from the manifest and the per-point values (taken from
-the result when the exporter has it, otherwise from ``points.csv``), has :mod:`freeseg_cad.plots`
-draw the PNGs and writes the page; :func:`rebuild_report` does the same from an OUTDIR's
-``manifest.json`` and ``points.csv`` alone (``freeseg report OUTDIR``), so both give the same
-files. Matplotlib is imported only while the plots are drawn.
+:func:`write_report` gathers the plot data (:class:`PlotData`) from the manifest and the per-point
+values (taken from the result when the exporter has it, otherwise from ``points.csv``), has
+:mod:`freeseg_cad.plots` draw the PNGs and writes the page; :func:`rebuild_report` does the same
+from an OUTDIR's ``manifest.json`` and ``points.csv`` alone (``freeseg report OUTDIR``), so both
+give the same files. Matplotlib is imported only while the plots are drawn.
 
 Manifest keys read (DESIGN.md, all but ``format`` and ``regions`` optional):
 ``input``, ``fit``, ``classification.fractions``, ``classification.planar_curvature_per_mm``,
@@ -25,15 +25,17 @@ import os
 import shutil
 import tempfile
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .constants import KINDS
 from .errors import InputError
-from .plots import KIND_COLOURS, PLOT_FILES, PlotData, _cam, write_plots
+from .plots import PLOT_FILES, _cam, write_plots
 
-__all__ = ["write_report", "rebuild_report", "read_points_table", "PLOT_FILES", "REQUIRED_COLUMNS"]
+__all__ = ["write_report", "rebuild_report", "read_points_table", "PlotData", "PLOT_FILES",
+           "REQUIRED_COLUMNS", "KIND_COLOURS", "CAPTIONS"]
 
 #: Columns of points.csv the report needs (DESIGN.md; ``k1``, ``k2``, ``z_fit`` are used if there).
 REQUIRED_COLUMNS = ("x", "y", "z", "u", "v", "K", "H", "kind", "region")
@@ -42,6 +44,36 @@ _TEXT = ("kind", "region")
 #: The columns the plots draw (a rebuild reads only these).
 _PLOTTED = ("u", "v", "z", "K", "H", "z_fit", "kind", "region")
 _REWRITE = "rewrite the OUTDIR with `freeseg segment`"
+
+#: Colour per kind (sRGB, 0..1): the STEP faces' colours, ``freeseg_cad.occ.step.KIND_COLOURS``
+#: (Okabe-Ito blue, orange, bluish green), repeated here because importing ``freeseg_cad.occ``
+#: loads OpenCascade (~0.9 s) and a rebuild loads none; tests/test_report.py checks the two agree.
+KIND_COLOURS: dict[str, tuple[float, float, float]] = {
+    "convex": (0.0, 0.447, 0.698),
+    "concave": (0.902, 0.624, 0.0),
+    "saddle": (0.0, 0.620, 0.451),
+}
+
+#: Title and caption of every plot on the page.
+CAPTIONS = {  # file: (title, caption)
+    "kind_map.png": ("Kinds", "Convex (including planar), concave and saddle points, from the signs of "
+                     "K and H of the fitted surface."),
+    "regions.png": ("Regions", "Region boundaries (Voronoi cells of the sites, merged per kind in the "
+                    "refined mode) over the kind map, with the region ids."),
+    "clusters.png": ("Clusters", "Every point in the shade of its nearest cluster centre of its own kind "
+                     "(its largest fuzzy membership: the clustering runs on u, v), and the centres, "
+                     "coloured by kind."),
+    "tools.png": ("Tools", "The ball-end mill chosen for every region (gouge-free: its radius stays under "
+                  "the region's smallest concave radius)."),
+    "comparison.png": ("Whole vs segmented", "Tool path length and finishing time of the whole surface "
+                       "with one tool against the regions with their own tools (stacked per region)."),
+    "K_map.png": ("Gaussian curvature", "K = k1 k2 of the fitted surface at every point (1/mm²); saddles "
+                  "are K < 0."),
+    "H_map.png": ("Mean curvature", "H = (k1 + k2) / 2 (1/mm), positive where the surface is concave "
+                  "(upward normal)."),
+    "deviation.png": ("Fit deviation", "Measured z minus the fitted surface at every point (µm): noise "
+                      "should look like noise."),
+}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -142,6 +174,73 @@ def read_points_table(path: str | Path, *, columns: Sequence[str] | None = None)
 # ------------------------------------------------------------------------------------------------
 # the plot data
 # ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class PlotData:
+    """What the plots are drawn from (:func:`freeseg_cad.plots.write_plots`).
+
+    Attributes
+    ----------
+    manifest : dict
+        The manifest (DESIGN.md); ``regions``, ``segmentation``, ``classification`` and
+        ``comparison`` are read.
+    regions : list of dict
+        ``manifest["regions"]`` (the dict entries), in order.
+    u, v : (n,) float
+        Parameters of every point, mm.
+    kind_code : (n,) int
+        Index into :data:`~freeseg_cad.constants.KINDS`, -1 for an unknown kind.
+    region_code : (n,) int
+        Index into ``regions``, -1 for none.
+    columns : dict of (n,) float
+        ``K`` (1/mm²), ``H`` (1/mm), ``z`` (mm) and ``z_fit`` (mm) when known.
+    grid : GridLayout or None
+        The regular grid of (u, v) (:func:`freeseg_cad.fit.detect_grid`), None when scattered.
+    colours : dict
+        Kind name -> RGB in [0, 1].
+    """
+
+    manifest: dict
+    regions: list
+    u: np.ndarray
+    v: np.ndarray
+    kind_code: np.ndarray
+    region_code: np.ndarray
+    columns: dict
+    grid: object | None
+    colours: dict
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def n(self) -> int:
+        return len(self.u)
+
+    def segmentation(self) -> dict:
+        seg = self.manifest.get("segmentation")
+        return seg if isinstance(seg, dict) else {}
+
+    def region_centroid(self, i: int):
+        c = self.regions[i].get("centroid_uv")
+        if isinstance(c, (list, tuple)) and len(c) == 2 and all(isinstance(x, (int, float)) for x in c):
+            return float(c[0]), float(c[1])
+        if "centroids" not in self._cache:  # every region's mean (u, v) at once
+            m = self.region_code >= 0
+            cnt = np.bincount(self.region_code[m], minlength=len(self.regions)).astype(float)
+            su = np.bincount(self.region_code[m], self.u[m], minlength=len(self.regions))
+            sv = np.bincount(self.region_code[m], self.v[m], minlength=len(self.regions))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                self._cache["centroids"] = (su / cnt, sv / cnt, cnt)
+        su, sv, cnt = self._cache["centroids"]
+        return None if cnt[i] == 0 else (float(su[i]), float(sv[i]))
+
+    def outlines(self, i: int):
+        rings = self.regions[i].get("outline_uv")
+        try:
+            out = [np.asarray(r, float).reshape(-1, 2) for r in rings or []]
+        except (TypeError, ValueError):
+            return None
+        return out or None
+
+
 def _manifest_regions(manifest: dict) -> list[dict]:
     return [r for r in manifest.get("regions") or [] if isinstance(r, dict)]
 
@@ -412,7 +511,7 @@ def write_report(folder: str | Path, manifest: dict, res=None) -> Path:
         d = _data_from_result(manifest, res)
     else:
         d = _data_from_csv(manifest, folder / "points.csv")
-    plots = write_plots(d, folder / "plots")
+    plots = [(f, *CAPTIONS[f]) for f in write_plots(d, folder / "plots")]
     out = folder / "report.html"
     out.write_text(_html(manifest, d, plots), encoding="utf-8")
     return out
@@ -466,7 +565,7 @@ def rebuild_report(outdir: str | Path) -> Path:
                          "the two files are from different runs: " + _REWRITE)
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out))
     try:
-        plots = write_plots(d, tmp / "plots")
+        plots = [(f, *CAPTIONS[f]) for f in write_plots(d, tmp / "plots")]
         (tmp / "report.html").write_text(_html(m, d, plots), encoding="utf-8")
         old = out / "plots"
         if old.exists():

@@ -280,7 +280,7 @@ def test_degrades_without_outlines_and_sites(run, tmp_path):
 def test_kind_colours_are_the_step_colours():
     """The report's palette (kept out of freeseg_cad.occ: a rebuild loads no OpenCascade) is the STEP one."""
     from freeseg_cad.occ.step import KIND_COLOURS as STEP_COLOURS
-    from freeseg_cad.plots import KIND_COLOURS
+    from freeseg_cad.report import KIND_COLOURS
 
     assert KIND_COLOURS == STEP_COLOURS
 
@@ -290,7 +290,7 @@ def _fine_grid_data(nx=1000, ny=700, pitch=0.1):
     concave in the disc of radius 15 mm about (60, 35), saddle elsewhere."""
     from freeseg_cad.constants import KINDS
     from freeseg_cad.fit import detect_grid
-    from freeseg_cad.plots import KIND_COLOURS, PlotData
+    from freeseg_cad.report import KIND_COLOURS, PlotData
 
     gu, gv = np.meshgrid(np.arange(nx) * pitch, np.arange(ny) * pitch)
     u, v = gu.ravel(), gv.ravel()
@@ -325,7 +325,8 @@ def test_rasters_are_the_nearest_points_at_screen_resolution():
 def test_scattered_raster_shows_the_nearest_point():
     from scipy.spatial import cKDTree
 
-    from freeseg_cad.plots import PlotData, raster
+    from freeseg_cad.plots import raster
+    from freeseg_cad.report import PlotData
 
     rng = np.random.default_rng(3)
     uv = rng.uniform(0, 50, size=(3000, 2))
@@ -345,10 +346,11 @@ def test_scattered_raster_shows_the_nearest_point():
 def test_kind_map_png_shows_the_kinds(tmp_path):
     """The kind map of a grid finer than the screen: bounded PNGs, kind colours in the points' shares."""
     from freeseg_cad.constants import KINDS
-    from freeseg_cad.plots import KIND_COLOURS, write_plots
+    from freeseg_cad.plots import write_plots
+    from freeseg_cad.report import KIND_COLOURS
 
     d, kind = _fine_grid_data()
-    made = [m[0] for m in write_plots(d, tmp_path)]
+    made = write_plots(d, tmp_path)
     assert made == ["kind_map.png", "regions.png", "clusters.png", "K_map.png", "H_map.png", "deviation.png"]
     for name in made:
         _check_png(tmp_path / name)
@@ -378,7 +380,8 @@ def test_power_tick_labels():
 def test_region_labels_lie_in_their_regions():
     """A ring's centroid is in its hole: its id goes inside the ring, not over the region it surrounds."""
     from freeseg_cad.fit import detect_grid
-    from freeseg_cad.plots import KIND_COLOURS, PlotData, label_points, raster
+    from freeseg_cad.plots import label_points, raster
+    from freeseg_cad.report import KIND_COLOURS, PlotData
 
     gu, gv = np.meshgrid(np.arange(201) * 0.5, np.arange(201) * 0.5)
     u, v = gu.ravel(), gv.ravel()
