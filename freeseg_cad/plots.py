@@ -536,14 +536,17 @@ def _plot_comparison(d: PlotData, path: Path) -> bool:
         whole = float(w.get(key) or 0.0) * scale
         seg = float(s.get(key) or 0.0) * scale
         ax.bar(0, whole, color="0.6", edgecolor="black", linewidth=0.5, width=0.6)
-        bottom = 0.0
+        stack = []  # (height, colour) per region with a tool path, stacked in one bar call
         for reg in d.regions:
             tp = reg.get("toolpath") if isinstance(reg.get("toolpath"), dict) else {}
             h = float(tp.get(key) or 0.0) * scale
             if h > 0:
-                ax.bar(1, h, bottom=bottom, color=d.colours.get(str(reg.get("kind")), (0.7, 0.7, 0.7)),
-                       edgecolor="white", linewidth=0.4, width=0.6)
-                bottom += h
+                stack.append((h, d.colours.get(str(reg.get("kind")), (0.7, 0.7, 0.7))))
+        heights = np.array([h for h, _ in stack])
+        bottom = float(heights.sum())
+        if len(stack):
+            ax.bar(np.ones(len(stack)), heights, bottom=np.cumsum(heights) - heights,
+                   color=[c for _, c in stack], edgecolor="white", linewidth=0.4, width=0.6)
         if seg > bottom * (1 + 1e-9):
             ax.bar(1, seg - bottom, bottom=bottom, color="white", edgecolor="black", hatch="///",
                    linewidth=0.5, width=0.6, label="transfers, tool changes")
