@@ -54,6 +54,7 @@ faces, including importing ``cadquery`` the first time, ~3 s) and ``areas``.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -93,8 +94,10 @@ class Region:
         v, then u.
     kind : str
         ``"convex"`` (incl. planar), ``"concave"`` or ``"saddle"``.
-    face : cadquery.Face
-        Trimmed on the same ``Geom_BSplineSurface`` as every other region.
+    shape : TopoDS_Face
+        The trimmed face, on the fitted ``Geom_BSplineSurface`` restricted (exactly) to the
+        region's uv box; neighbours share their edges. :attr:`face` is the same as a
+        ``cadquery.Face``.
     area_mm2 : float
         Surface area of the face.
     points : int
@@ -114,13 +117,20 @@ class Region:
 
     id: str
     kind: str
-    face: object
+    shape: object
     area_mm2: float
     points: int
     purity: float
     min_radius_of_curvature_mm: float | None
     site_indices: np.ndarray
     centroid_uv: np.ndarray
+
+    @functools.cached_property
+    def face(self):
+        """The trimmed face as a ``cadquery.Face`` (cadquery is imported on first use)."""
+        import cadquery as cq
+
+        return cq.Face(self.shape)
 
     @property
     def kind_code(self) -> int:
@@ -156,8 +166,8 @@ class Segmentation:
     cluster_site_kind : (c,) int8
     boundary_mode : str
         ``"refined"`` or ``"paper"``.
-    parent_face : cadquery.Face
-        The whole untrimmed surface.
+    parent_shape : TopoDS_Face
+        The whole untrimmed surface (:attr:`parent_face`: the same as a ``cadquery.Face``).
     parent_area_mm2 : float
     partition : freeseg_cad.boundary.Partition
         Vertices, edges and loops of the regions in uv.
@@ -179,13 +189,20 @@ class Segmentation:
     cluster_sites_uv: np.ndarray
     cluster_site_kind: np.ndarray
     boundary_mode: str
-    parent_face: object
+    parent_shape: object
     parent_area_mm2: float
     partition: Partition
     purity: float
     merged_regions: int
     timings_s: dict = field(default_factory=dict)
     _tree: object = field(default=None, repr=False)
+
+    @functools.cached_property
+    def parent_face(self):
+        """The whole untrimmed surface as a ``cadquery.Face``."""
+        import cadquery as cq
+
+        return cq.Face(self.parent_shape)
 
     @property
     def cells(self) -> tuple:
@@ -779,7 +796,7 @@ def segment_surface(
             Region(
                 id=f"R{r + 1:0{width}d}",
                 kind=KINDS[int(region_kind[r])],
-                face=tf.faces[r],
+                shape=tf.shapes[r],
                 area_mm2=float(areas[r]),
                 points=int(counts[r]),
                 purity=float(good[r] / counts[r]) if counts[r] else 1.0,
@@ -799,7 +816,7 @@ def segment_surface(
         cluster_sites_uv=cs.sites_uv,
         cluster_site_kind=cs.site_kind,
         boundary_mode=boundary,
-        parent_face=tf.parent,
+        parent_shape=tf.parent_shape,
         parent_area_mm2=float(total),
         partition=part,
         purity=float(good.sum() / n),

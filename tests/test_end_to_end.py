@@ -102,8 +102,14 @@ def test_classification_of_the_shipped_paper_sample(tmp_path):
 
 def test_no_toolpaths_and_refusal_of_a_non_empty_outdir(tmp_path):
     out = tmp_path / "o"
-    r = _freeseg("segment", SAMPLES / "bumps_1mm.txt", "-o", out, "--no-toolpaths", "--no-report", "--quiet")
+    code = ("import sys\nfrom freeseg_cad.cli import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n"
+            "    assert not e.code, e.code\nprint('cadquery imported:', 'cadquery' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code, "segment", str(SAMPLES / "bumps_1mm.txt"), "-o", str(out),
+                        "--no-toolpaths", "--no-report", "--quiet"], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
+    # nothing from the kernel on stdout (OpenCascade's STEP statistics are silenced), and no cadquery
+    # import on the command line's path (~1.5 s)
+    assert r.stdout == "cadquery imported: False\n", r.stdout[-2000:]
     m = json.loads((out / "manifest.json").read_text())
     assert m["comparison"] is None and all(reg["toolpath"] is None for reg in m["regions"])
     before = sorted(p.name for p in out.iterdir())

@@ -26,6 +26,7 @@ OpenCascade failures are raised as :class:`freeseg_cad.errors.TrimError`.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -45,22 +46,39 @@ class TrimmedFaces:
 
     Attributes
     ----------
-    faces : tuple of cadquery.Face
+    shapes : tuple of TopoDS_Face
         One per region, in the partition's region order.
-    parent : cadquery.Face
-        The untrimmed face over the whole domain, on the same ``Geom_BSplineSurface``.
+    parent_shape : TopoDS_Face
+        The untrimmed face over the whole domain, on the whole fitted surface.
     areas_mm2 : (r,) float
         Area of every face (``BRepGProp`` precise overload, tol 1e-9), or NaN when not asked for.
     parent_area_mm2 : float
     max_edge_deviation_mm : float
         Largest distance between an edge's 3D curve and its curve on the surface.
+
+    ``faces`` and ``parent`` are the same as ``cadquery.Face`` objects, made on first use:
+    importing cadquery costs ~1.5 s beyond OpenCascade itself, which the command line never needs.
     """
 
-    faces: tuple
-    parent: object
+    shapes: tuple
+    parent_shape: object
     areas_mm2: np.ndarray
     parent_area_mm2: float
     max_edge_deviation_mm: float = 0.0
+
+    @functools.cached_property
+    def faces(self) -> tuple:
+        """The region faces as ``cadquery.Face``."""
+        import cadquery as cq
+
+        return tuple(cq.Face(f) for f in self.shapes)
+
+    @functools.cached_property
+    def parent(self):
+        """The parent face as ``cadquery.Face``."""
+        import cadquery as cq
+
+        return cq.Face(self.parent_shape)
 
 
 def _build_curve3d(edge, geom, surface_adaptor, length: float, tol_mm: float) -> float:
@@ -187,7 +205,6 @@ def build_trimmed_faces(
     TrimError
         OpenCascade failed to build an edge, a 3D curve or a face, or a face is not valid.
     """
-    import cadquery as cq
     from OCP.BRep import BRep_Builder, BRep_Tool
     from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakeVertex
     from OCP.BRepCheck import BRepCheck_Analyzer
@@ -267,7 +284,7 @@ def build_trimmed_faces(
                 fault = _face_fault(face)
                 if fault:
                     raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck: {fault})")
-            faces.append(cq.Face(face))
+            faces.append(face)
         if areas:
             face_areas = np.array([face_area(f) for f in faces])
             parent_area = face_area(parent)
@@ -277,7 +294,7 @@ def build_trimmed_faces(
         raise
     except Exception as exc:  # OCP raises Standard_Failure subclasses and RuntimeError
         raise TrimError(f"OpenCascade failed while trimming the surface: {exc}") from exc
-    return TrimmedFaces(tuple(faces), cq.Face(parent), face_areas, float(parent_area), float(max_dev))
+    return TrimmedFaces(tuple(faces), parent, face_areas, float(parent_area), float(max_dev))
 
 
 @dataclass(frozen=True)
