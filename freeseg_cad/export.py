@@ -12,7 +12,7 @@ import os
 import shutil
 import signal
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -105,10 +105,48 @@ def atomic_outdir(outdir: str | Path, *, force: bool = False):
             raise
 
 
-def write_points_csv(path: Path, res) -> None:
-    """points.csv: one row per input point, in input order (pyarrow's writer: ~1 s for 1e6 rows)."""
+class _Background:
+    """``fn(*args)`` in a daemon thread, started by :meth:`start`; :meth:`result` joins it and
+    re-raises its exception.
+
+    A plain thread, not a ``ThreadPoolExecutor``: a Ctrl-C landing inside ``submit`` left the
+    executor's shutdown waiting forever (tests/test_interrupt.py). SIGINT and SIGTERM are blocked
+    while the thread starts (it inherits the mask, so they always reach the main thread), and the
+    caller joins it in a ``finally``: an interrupted run never leaves the thread writing into a
+    folder being removed, nor running into the interpreter's shutdown.
+    """
+
+    def __init__(self, fn, *args) -> None:
+        self._exc: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True, name="freeseg-background")
+
+    def start(self) -> None:
+        sigs = {signal.SIGINT, signal.SIGTERM}
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+        try:
+            self._thread.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    def _run(self, fn, args) -> None:
+        try:
+            fn(*args)
+        except BaseException as exc:  # handed to the main thread by result()
+            self._exc = exc
+
+    def join(self) -> None:
+        if self._thread.is_alive():
+            self._thread.join()
+
+    def result(self) -> None:
+        self.join()
+        if self._exc is not None:
+            raise self._exc
+
+
+def points_table(res):
+    """The rows of points.csv as a ``pyarrow.Table`` (zero-copy over the result's arrays)."""
     import pyarrow as pa
-    import pyarrow.csv as pacsv
 
     p = res.cloud.points
     c = res.curvature
@@ -121,7 +159,7 @@ def write_points_csv(path: Path, res) -> None:
             pa.array(np.asarray(seg.point_region, np.int32)), pa.array([r.id for r in seg.regions], pa.string()))
     else:
         region = pa.DictionaryArray.from_arrays(pa.array(np.zeros(len(p), np.int32)), pa.array([""]))
-    table = pa.table({
+    return pa.table({
         "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
         "u": res.fit.uv[:, 0], "v": res.fit.uv[:, 1],
         "K": c.K, "H": c.H,
@@ -130,7 +168,17 @@ def write_points_csv(path: Path, res) -> None:
         "k1": c.k1, "k2": c.k2,
         "z_fit": res.fit.z_fit,
     })
+
+
+def _write_csv(path: Path, table) -> None:
+    import pyarrow.csv as pacsv
+
     pacsv.write_csv(table, str(path), pacsv.WriteOptions(quoting_style="none"))
+
+
+def write_points_csv(path: Path, res) -> None:
+    """points.csv: one row per input point, in input order (pyarrow's writer: ~1 s for 1e6 rows)."""
+    _write_csv(path, points_table(res))
 
 
 def _num(x):
@@ -290,43 +338,55 @@ def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = 
 
     progress = progress or null_progress
     out = Path(outdir)
-    with atomic_outdir(out, force=force) as tmp, ThreadPoolExecutor(1) as pool:
+    import pyarrow.csv  # noqa: F401  (the thread imports nothing: a Ctrl-C during an import deadlocked it)
+
+    table = points_table(res)  # built here for the same reason (pyarrow imports pandas on first use)
+    with atomic_outdir(out, force=force) as tmp:
         # pyarrow formats the CSV without the GIL: it runs beside the STEP translation (~1 s at 1e6 rows)
-        csv_done = pool.submit(write_points_csv, tmp / "points.csv", res)
-        man = manifest_dict(res)
-        seg = res.segmentation
-        if seg is not None and seg.regions:
-            from .occ.step import KIND_COLOURS, SOLID_COLOUR, write_assembly_step, write_region_step
-
-            (tmp / "regions").mkdir()
-            for i, r in enumerate(seg.regions):
-                attrs = {"region_id": r.id, "kind": r.kind}
-                if res.cam is not None:
-                    attrs.update(res.cam.regions[i].cam)
-                write_region_step(tmp / "regions" / f"{r.id}.step", r.face, name=r.id,
-                                  rgb=KIND_COLOURS[r.kind], attributes=attrs)
-            parts = [(r.id, r.face, KIND_COLOURS[r.kind]) for r in seg.regions]
-            block = None
-            if solid:
-                from .occ.solid import block_solid
-
-                block = ("workpiece", block_solid(res.surface, [r.face for r in seg.regions]), SOLID_COLOUR)
-            write_assembly_step(tmp / "assembly.step", parts, solid=block, name="freeseg")
-            progress(f"wrote {len(seg.regions)} region STEP files and assembly.step")
-            if res.cam is not None and res.cam.comparison is not None:
-                (tmp / "toolpaths").mkdir()
-                res.cam.write_gcode(tmp / "toolpaths")
-                progress("wrote toolpaths/*.nc")
-        csv_done.result()
-        progress("wrote points.csv")
-        write_setup_sheet(tmp / "setup_sheet.csv", man)
-        (tmp / "manifest.json").write_text(json.dumps(man, indent=2, allow_nan=False) + "\n")
-        if report:
-            try:
-                from .report import write_report
-            except ImportError:
-                write_report = None
-            if write_report is not None:
-                write_report(tmp, man, res)
-                progress("wrote report.html and plots/")
+        csv_done = _Background(_write_csv, tmp / "points.csv", table)
+        try:
+            csv_done.start()
+            _write_rest(res, tmp, csv_done, solid=solid, report=report, progress=progress)
+        finally:
+            csv_done.join()  # before the temporary folder is removed or moved
     return out
+
+
+def _write_rest(res, tmp: Path, csv_done: _Background, *, solid: bool, report: bool, progress) -> None:
+    """Everything of an OUTDIR but points.csv (being written by ``csv_done``) into ``tmp``."""
+    man = manifest_dict(res)
+    seg = res.segmentation
+    if seg is not None and seg.regions:
+        from .occ.step import KIND_COLOURS, SOLID_COLOUR, write_assembly_step, write_region_step
+
+        (tmp / "regions").mkdir()
+        for i, r in enumerate(seg.regions):
+            attrs = {"region_id": r.id, "kind": r.kind}
+            if res.cam is not None:
+                attrs.update(res.cam.regions[i].cam)
+            write_region_step(tmp / "regions" / f"{r.id}.step", r.shape, name=r.id,
+                              rgb=KIND_COLOURS[r.kind], attributes=attrs)
+        parts = [(r.id, r.shape, KIND_COLOURS[r.kind]) for r in seg.regions]
+        block = None
+        if solid:
+            from .occ.solid import block_solid
+
+            block = ("workpiece", block_solid(res.surface, [r.shape for r in seg.regions]), SOLID_COLOUR)
+        write_assembly_step(tmp / "assembly.step", parts, solid=block, name="freeseg")
+        progress(f"wrote {len(seg.regions)} region STEP files and assembly.step")
+        if res.cam is not None and res.cam.comparison is not None:
+            (tmp / "toolpaths").mkdir()
+            res.cam.write_gcode(tmp / "toolpaths")
+            progress("wrote toolpaths/*.nc")
+    csv_done.result()
+    progress("wrote points.csv")
+    write_setup_sheet(tmp / "setup_sheet.csv", man)
+    (tmp / "manifest.json").write_text(json.dumps(man, indent=2, allow_nan=False) + "\n")
+    if report:
+        try:
+            from .report import write_report
+        except ImportError:
+            write_report = None
+        if write_report is not None:
+            write_report(tmp, man, res)
+            progress("wrote report.html and plots/")
