@@ -4,11 +4,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Tolerances", "TOL", "KINDS", "KIND_CODES"]
+__all__ = ["Tolerances", "TOL", "KINDS", "KIND_CODES", "KIND_COLOURS", "SOLID_COLOUR"]
 
 #: The three kinds of the paper (section 4.2); planar points are reported as convex.
 KINDS = ("convex", "concave", "saddle")
 KIND_CODES = {name: code for code, name in enumerate(KINDS)}
+
+#: Colour per kind (sRGB, 0..1), of the STEP faces and the report's maps: the Okabe-Ito palette's
+#: blue, orange and bluish green, which stay apart for the common colour-vision deficiencies
+#: (deuteranopia, protanopia, tritanopia).
+KIND_COLOURS: dict[str, tuple[float, float, float]] = {
+    "convex": (0.0, 0.447, 0.698),  # blue    #0072B2
+    "concave": (0.902, 0.624, 0.0),  # orange  #E69F00
+    "saddle": (0.0, 0.620, 0.451),  # bluish green #009E73
+}
+#: Colour of the workpiece solid in the assembly (neutral light grey, sRGB).
+SOLID_COLOUR: tuple[float, float, float] = (0.75, 0.75, 0.75)
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .constants import KINDS
+from .constants import KIND_COLOURS, KINDS
 from .errors import InputError
 from .plots import PLOT_FILES, _cam, write_plots
 
@@ -44,15 +44,6 @@ _TEXT = ("kind", "region")
 #: The columns the plots draw (a rebuild reads only these).
 _PLOTTED = ("u", "v", "z", "K", "H", "z_fit", "kind", "region")
 _REWRITE = "rewrite the OUTDIR with `freeseg segment`"
-
-#: Colour per kind (sRGB, 0..1): the STEP faces' colours, ``freeseg_cad.occ.step.KIND_COLOURS``
-#: (Okabe-Ito blue, orange, bluish green), repeated here because importing ``freeseg_cad.occ``
-#: loads OpenCascade (~0.9 s) and a rebuild loads none; tests/test_report.py checks the two agree.
-KIND_COLOURS: dict[str, tuple[float, float, float]] = {
-    "convex": (0.0, 0.447, 0.698),
-    "concave": (0.902, 0.624, 0.0),
-    "saddle": (0.0, 0.620, 0.451),
-}
 
 #: Title and caption of every plot on the page.
 CAPTIONS = {  # file: (title, caption)

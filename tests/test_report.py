@@ -277,14 +277,6 @@ def test_degrades_without_outlines_and_sites(run, tmp_path):
     assert math.isfinite(b.mean())
 
 
-def test_kind_colours_are_the_step_colours():
-    """The report's palette (kept out of freeseg_cad.occ: a rebuild loads no OpenCascade) is the STEP one."""
-    from freeseg_cad.occ.step import KIND_COLOURS as STEP_COLOURS
-    from freeseg_cad.report import KIND_COLOURS
-
-    assert KIND_COLOURS == STEP_COLOURS
-
-
 def _fine_grid_data(nx=1000, ny=700, pitch=0.1):
     """A 7e5-point grid finer than the screen, kinds by an analytic rule: convex for u < 30 mm,
     concave in the disc of radius 15 mm about (60, 35), saddle elsewhere."""

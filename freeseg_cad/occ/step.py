@@ -42,7 +42,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..constants import TOL
+from ..constants import KIND_COLOURS, SOLID_COLOUR, TOL
 from ..errors import ExportError
 
 __all__ = [
@@ -55,16 +55,6 @@ __all__ = [
     "step_string",
     "step_real",
 ]
-
-#: Colour per kind (sRGB, 0..1): the Okabe-Ito palette's blue, orange and bluish green, which stay
-#: apart for the common colour-vision deficiencies (deuteranopia, protanopia, tritanopia).
-KIND_COLOURS: dict[str, tuple[float, float, float]] = {
-    "convex": (0.0, 0.447, 0.698),  # blue    #0072B2
-    "concave": (0.902, 0.624, 0.0),  # orange  #E69F00
-    "saddle": (0.0, 0.620, 0.451),  # bluish green #009E73
-}
-#: Colour of the workpiece solid in the assembly (neutral light grey, sRGB).
-SOLID_COLOUR: tuple[float, float, float] = (0.75, 0.75, 0.75)
 
 _SCHEMA = "AP242DIS"  # REAL_/INTEGER_REPRESENTATION_ITEM are AP242 entities
 _INT32 = 2**31 - 1
