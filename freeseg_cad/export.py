@@ -144,6 +144,77 @@ class _Background:
             raise self._exc
 
 
+class _Forked:
+    """``fn()`` in a forked child process (POSIX): the second core writes while this one does too.
+
+    The child restores the default SIGINT/SIGTERM actions (a Ctrl-C simply ends it; the parent
+    cleans up), reports an exception's message through a pipe and leaves by ``os._exit``. The
+    parent must :meth:`wait` (raises :class:`ExportError` with the child's message) or
+    :meth:`kill` it before the temporary folder goes. Fork it before starting any thread.
+    """
+
+    def __init__(self, fn) -> None:
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child (coverage does not follow it)
+            code = 0
+            try:
+                os.close(r)
+                signal.signal(signal.SIGINT, signal.SIG_DFL)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                fn()
+            except BaseException as exc:
+                code = 1
+                try:
+                    os.write(w, (str(exc) or type(exc).__name__).encode("utf-8", "replace")[:8000])
+                except BaseException:
+                    pass
+            finally:
+                os._exit(code)
+        os.close(w)
+        self._pid: int | None = pid
+        self._r = r
+
+    def wait(self) -> None:
+        if self._pid is None:
+            return
+        _, status = os.waitpid(self._pid, 0)
+        self._pid = None
+        with os.fdopen(self._r, "rb") as f:
+            msg = f.read().decode("utf-8", "replace").strip()
+        code = os.waitstatus_to_exitcode(status)
+        if code != 0:
+            raise ExportError(msg or f"the STEP writer process ended with status {code}")
+
+    def kill(self) -> None:
+        if self._pid is None:
+            return
+        try:
+            os.kill(self._pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        os.waitpid(self._pid, 0)
+        self._pid = None
+        os.close(self._r)
+
+
+class _Inline:
+    """:class:`_Forked`'s interface where there is no fork: ``wait()`` runs ``fn()`` here."""
+
+    def __init__(self, fn) -> None:
+        self._fn = fn
+
+    def wait(self) -> None:
+        self._fn()
+
+    def kill(self) -> None:
+        pass
+
+
+def _can_fork() -> bool:
+    return hasattr(os, "fork") and os.name == "posix" and not os.environ.get("FREESEG_NO_FORK")
+
+
 def points_table(res):
     """The rows of points.csv as a ``pyarrow.Table`` (zero-copy over the result's arrays)."""
     import pyarrow as pa
@@ -344,20 +415,51 @@ def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = 
     with atomic_outdir(out, force=force) as tmp:
         # pyarrow formats the CSV without the GIL: it runs beside the STEP translation (~1 s at 1e6 rows)
         csv_done = _Background(_write_csv, tmp / "points.csv", table)
+        assembly = None
         try:
+            assembly = _start_step(res, tmp, solid=solid)  # forks before the thread starts
             csv_done.start()
-            _write_rest(res, tmp, csv_done, solid=solid, report=report, progress=progress)
+            _write_rest(res, tmp, csv_done, assembly, report=report, progress=progress)
         finally:
+            if assembly is not None:
+                assembly.kill()  # only still running if something failed
             csv_done.join()  # before the temporary folder is removed or moved
     return out
 
 
-def _write_rest(res, tmp: Path, csv_done: _Background, *, solid: bool, report: bool, progress) -> None:
-    """Everything of an OUTDIR but points.csv (being written by ``csv_done``) into ``tmp``."""
+def _start_step(res, tmp: Path, *, solid: bool):
+    """Start assembly.step (in a forked child where the platform allows; else nothing yet).
+
+    Returns an object with ``wait()`` that finishes it: the assembly's translation (~1.3 s at 1e6
+    points, the faces' surface poles) runs on the second core while this process writes the
+    region files.
+    """
+    seg = res.segmentation
+    if seg is None or not seg.regions:
+        return None
+    from .constants import KIND_COLOURS, SOLID_COLOUR
+    from .occ.step import write_assembly_step
+
+    parts = [(r.id, r.shape, KIND_COLOURS[r.kind]) for r in seg.regions]
+    block = None
+    if solid:
+        from .occ.solid import block_solid
+
+        block = ("workpiece", block_solid(res.surface, [r.shape for r in seg.regions]), SOLID_COLOUR)
+
+    def write() -> None:
+        write_assembly_step(tmp / "assembly.step", parts, solid=block, name="freeseg")
+
+    return _Forked(write) if _can_fork() else _Inline(write)
+
+
+def _write_rest(res, tmp: Path, csv_done: _Background, assembly, *, report: bool, progress) -> None:
+    """Everything of an OUTDIR but points.csv (``csv_done``) and assembly.step (``assembly``)."""
     man = manifest_dict(res)
     seg = res.segmentation
     if seg is not None and seg.regions:
-        from .occ.step import KIND_COLOURS, SOLID_COLOUR, write_assembly_step, write_region_step
+        from .constants import KIND_COLOURS
+        from .occ.step import write_region_step
 
         (tmp / "regions").mkdir()
         for i, r in enumerate(seg.regions):
@@ -366,13 +468,7 @@ def _write_rest(res, tmp: Path, csv_done: _Background, *, solid: bool, report: b
                 attrs.update(res.cam.regions[i].cam)
             write_region_step(tmp / "regions" / f"{r.id}.step", r.shape, name=r.id,
                               rgb=KIND_COLOURS[r.kind], attributes=attrs)
-        parts = [(r.id, r.shape, KIND_COLOURS[r.kind]) for r in seg.regions]
-        block = None
-        if solid:
-            from .occ.solid import block_solid
-
-            block = ("workpiece", block_solid(res.surface, [r.shape for r in seg.regions]), SOLID_COLOUR)
-        write_assembly_step(tmp / "assembly.step", parts, solid=block, name="freeseg")
+        assembly.wait()
         progress(f"wrote {len(seg.regions)} region STEP files and assembly.step")
         if res.cam is not None and res.cam.comparison is not None:
             (tmp / "toolpaths").mkdir()
