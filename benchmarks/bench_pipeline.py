@@ -126,14 +126,24 @@ def main() -> None:
         for s in a.sizes.split(","):
             cmd = [sys.executable, __file__, "--one", s, "--workdir", wd] + (["--toolpaths"] if a.toolpaths else [])
             out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
-            rows.append(json.loads(out))
+            row = json.loads(out)
+            # what a user waits for: `freeseg segment` from a cold interpreter (start, imports, report)
+            cli = [sys.executable, "-m", "freeseg_cad.cli", "segment", os.path.join(wd, f"paper_{row['n']}.txt"),
+                   "-o", os.path.join(wd, f"cli_{row['n']}"), "--quiet"] + ([] if a.toolpaths else ["--no-toolpaths"])
+            t0 = time.perf_counter()
+            subprocess.run(cli, check=True)
+            row["cli_s"] = time.perf_counter() - t0
+            rows.append(row)
     print(f"paper workpiece, 3.5 um noise, {'with' if a.toolpaths else 'without'} tool paths; seconds per stage")
-    hdr = f"{'points':>9} " + " ".join(f"{s:>9}" for s in STAGES) + f" {'total':>8} {'peak MB':>8} {'regions':>7}"
+    hdr = (f"{'points':>9} " + " ".join(f"{s:>9}" for s in STAGES)
+           + f" {'total':>8} {'CLI wall':>8} {'peak MB':>8} {'regions':>7}")
     print(hdr)
     for r in rows:
         t = r["timings_s"]
         print(f"{r['n']:>9} " + " ".join(f"{t.get(s, 0.0):>9.2f}" for s in STAGES)
-              + f" {t['total']:>8.2f} {r['peak_rss_mb']:>8.0f} {r['regions']:>7}")
+              + f" {t['total']:>8.2f} {r['cli_s']:>8.2f} {r['peak_rss_mb']:>8.0f} {r['regions']:>7}")
+    print("total: the stages in one process (imports done before); CLI wall: `python -m freeseg_cad.cli segment`"
+          " from a cold interpreter, with the report")
     for a_, b_ in zip(rows, rows[1:]):
         k = math.log(b_["n"] / a_["n"])
         g = {s: math.log(max(b_["timings_s"].get(s, 1e-9), 1e-6) / max(a_["timings_s"].get(s, 1e-9), 1e-6)) / k
