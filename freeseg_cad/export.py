@@ -145,35 +145,51 @@ class _Background:
 
 
 class _Forked:
-    """``fn()`` in a forked child process (POSIX): the second core writes while this one does too.
+    """``fn()`` in a forked child process (POSIX), started by :meth:`start`: the second core
+    writes while this one does too.
 
-    The child restores the default SIGINT/SIGTERM actions (a Ctrl-C simply ends it; the parent
-    cleans up), reports an exception's message through a pipe and leaves by ``os._exit``. The
-    parent must :meth:`wait` (raises :class:`ExportError` with the child's message) or
-    :meth:`kill` it before the temporary folder goes. Fork it before starting any thread.
+    SIGINT and SIGTERM are blocked around the fork: a Ctrl-C landing there was otherwise raised
+    inside an at-fork callback (logging's), where Python ignores exceptions, and the run carried on.
+    The child restores their default actions (a Ctrl-C simply ends it; the parent cleans up),
+    reports an exception's message through a pipe and leaves by ``os._exit``. The parent must
+    :meth:`wait` (raises :class:`ExportError` with the child's message) or :meth:`kill` it before
+    the temporary folder goes. Start it before any thread.
     """
 
     def __init__(self, fn) -> None:
-        r, w = os.pipe()
-        pid = os.fork()
-        if pid == 0:  # pragma: no cover - the child (coverage does not follow it)
-            code = 0
+        self._fn = fn
+        self._pid: int | None = None
+        self._r: int | None = None
+
+    def start(self) -> None:
+        sigs = {signal.SIGINT, signal.SIGTERM}
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+        try:
+            r, w = os.pipe()
+            pid = os.fork()
+            if pid == 0:  # pragma: no cover - the child (coverage does not follow it)
+                self._child(r, w, old)
+            os.close(w)
+            self._pid, self._r = pid, r
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a pending Ctrl-C is raised here
+
+    def _child(self, r: int, w: int, mask) -> None:  # pragma: no cover - runs in the child
+        code = 0
+        try:
+            os.close(r)
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+            self._fn()
+        except BaseException as exc:
+            code = 1
             try:
-                os.close(r)
-                signal.signal(signal.SIGINT, signal.SIG_DFL)
-                signal.signal(signal.SIGTERM, signal.SIG_DFL)
-                fn()
-            except BaseException as exc:
-                code = 1
-                try:
-                    os.write(w, (str(exc) or type(exc).__name__).encode("utf-8", "replace")[:8000])
-                except BaseException:
-                    pass
-            finally:
-                os._exit(code)
-        os.close(w)
-        self._pid: int | None = pid
-        self._r = r
+                os.write(w, (str(exc) or type(exc).__name__).encode("utf-8", "replace")[:8000])
+            except BaseException:
+                pass
+        finally:
+            os._exit(code)
 
     def wait(self) -> None:
         if self._pid is None:
@@ -196,6 +212,7 @@ class _Forked:
         os.waitpid(self._pid, 0)
         self._pid = None
         os.close(self._r)
+        self._r = None
 
 
 class _Inline:
@@ -203,6 +220,9 @@ class _Inline:
 
     def __init__(self, fn) -> None:
         self._fn = fn
+
+    def start(self) -> None:
+        pass
 
     def wait(self) -> None:
         self._fn()
@@ -415,9 +435,10 @@ def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = 
     with atomic_outdir(out, force=force) as tmp:
         # pyarrow formats the CSV without the GIL: it runs beside the STEP translation (~1 s at 1e6 rows)
         csv_done = _Background(_write_csv, tmp / "points.csv", table)
-        assembly = None
+        assembly = _assembly_job(res, tmp, solid=solid)
         try:
-            assembly = _start_step(res, tmp, solid=solid)  # forks before the thread starts
+            if assembly is not None:
+                assembly.start()  # forks before the thread starts
             csv_done.start()
             _write_rest(res, tmp, csv_done, assembly, report=report, progress=progress)
         finally:
@@ -427,13 +448,10 @@ def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = 
     return out
 
 
-def _start_step(res, tmp: Path, *, solid: bool):
-    """Start assembly.step (in a forked child where the platform allows; else nothing yet).
-
-    Returns an object with ``wait()`` that finishes it: the assembly's translation (~1.3 s at 1e6
-    points, the faces' surface poles) runs on the second core while this process writes the
-    region files.
-    """
+def _assembly_job(res, tmp: Path, *, solid: bool):
+    """The job that writes assembly.step: a :class:`_Forked` child where the platform allows
+    (the assembly's translation, ~1.3 s at 1e6 points, then runs on the second core while this
+    process writes the region files), else :class:`_Inline`; not started. None without regions."""
     seg = res.segmentation
     if seg is None or not seg.regions:
         return None

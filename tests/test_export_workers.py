@@ -17,6 +17,7 @@ needs_fork = pytest.mark.skipif(not _can_fork(), reason="no fork on this platfor
 def test_forked_child_does_the_work_and_reports_its_failure(tmp_path):
     target = tmp_path / "done.txt"
     ok = _Forked(lambda: target.write_text("written by the child"))
+    ok.start()
     ok.wait()
     assert target.read_text() == "written by the child"
 
@@ -24,6 +25,7 @@ def test_forked_child_does_the_work_and_reports_its_failure(tmp_path):
         raise ValueError("assembly: the face of R03 is not a face")
 
     bad = _Forked(fail)
+    bad.start()
     with pytest.raises(ExportError, match="the face of R03 is not a face"):
         bad.wait()
 
@@ -31,6 +33,8 @@ def test_forked_child_does_the_work_and_reports_its_failure(tmp_path):
 @needs_fork
 def test_killing_a_running_child_reaps_it_at_once():
     child = _Forked(lambda: time.sleep(60))
+    child.kill()  # not started: nothing to do
+    child.start()
     pid = child._pid
     t0 = time.monotonic()
     child.kill()
@@ -43,7 +47,10 @@ def test_killing_a_running_child_reaps_it_at_once():
 
 def test_inline_fallback_and_the_thread_re_raise(tmp_path):
     seen = []
-    _Inline(lambda: seen.append(1)).wait()
+    job = _Inline(lambda: seen.append(1))
+    job.start()
+    assert seen == []
+    job.wait()
     assert seen == [1]
     t = _Background(lambda p: p.write_text("x"), tmp_path / "a.txt")
     t.start()
