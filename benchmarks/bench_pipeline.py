@@ -54,7 +54,18 @@ def one_size(n: int, toolpaths: bool, workdir: str) -> dict:
     timings = dict(res.timings_s)
     timings["export"] = time.perf_counter() - t_exp
     timings["total"] = t_total + timings["export"]
+    seg_t = dict(res.segmentation.timings_s)
+    sub = {
+        "cluster": seg_t.get("cluster", 0.0),
+        "boundaries": seg_t.get("sites", 0.0) + seg_t.get("locate", 0.0) + seg_t.get("boundary", 0.0),
+        "trim": seg_t.get("trim", 0.0),
+        "areas": seg_t.get("areas", 0.0),
+        "cam plan": res.cam.info.get("plan_s", 0.0),
+        "tool paths": res.cam.info.get("toolpath_s", 0.0),
+    }
     return {
+        "substages_s": sub,
+
         "n": len(pts), "timings_s": timings, "regions": len(res.regions),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "fit_rms_um": res.fit.rms_deviation_mm * 1e3,
@@ -144,6 +155,11 @@ def main() -> None:
               + f" {t['total']:>8.2f} {r['cli_s']:>8.2f} {r['peak_rss_mb']:>8.0f} {r['regions']:>7}")
     print("total: the stages in one process (imports done before); CLI wall: `python -m freeseg_cad.cli segment`"
           " from a cold interpreter, with the report")
+    subs = ("cluster", "boundaries", "trim", "areas", "cam plan", "tool paths")
+    print(f"{'points':>9} " + " ".join(f"{s:>10}" for s in subs))
+    for r in rows:
+        print(f"{r['n']:>9} " + " ".join(f"{r['substages_s'][s]:>10.2f}" for s in subs))
+    print("segment = cluster + boundaries (sites, Voronoi, point location) + trim + areas; cam = cam plan + tool paths")
     for a_, b_ in zip(rows, rows[1:]):
         k = math.log(b_["n"] / a_["n"])
         g = {s: math.log(max(b_["timings_s"].get(s, 1e-9), 1e-6) / max(a_["timings_s"].get(s, 1e-9), 1e-6)) / k
