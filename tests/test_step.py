@@ -439,3 +439,14 @@ def test_assembly_refuses_repeated_names(tmp_path, faces):
     with pytest.raises(ValueError, match="repeat"):
         write_assembly_step(tmp_path / "a.step", parts)
     assert not (tmp_path / "a.step").exists()
+
+
+def test_largest_entity_id_with_and_without_opencascade_numbering():
+    from freeseg_cad.occ.step import _data_section, _max_entity_id
+
+    head = "ISO-10303-21;\nHEADER;\nENDSEC;\nDATA;\n"
+    seq = head + "".join(f"#{i} = CARTESIAN_POINT('',(0.,0.,{i}.));\n" for i in range(1, 51)) + "ENDSEC;\n"
+    assert _max_entity_id(seq, *_data_section(seq)) == 50
+    # ids out of order, a gap, and a wrapped line that starts with a reference: every id is read
+    odd = head + "#7 = A(#1,\n#2);\n#90 = B();\n#3 = C();\nENDSEC;\n"
+    assert _max_entity_id(odd, *_data_section(odd)) == 90

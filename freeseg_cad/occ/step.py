@@ -169,6 +169,25 @@ _ID = re.compile(r"^#(\d+)\s*=", re.MULTILINE)
 _KEYED = re.compile(r"^#(\d+)\s*=\s*(PRODUCT_DEFINITION|SHAPE_DEFINITION_REPRESENTATION)\s*\(", re.MULTILINE)
 
 
+def _max_entity_id(text: str, start: int, end: int) -> int:
+    """The largest entity id of the DATA section ``text[start:end]``.
+
+    OpenCascade numbers the entities 1..N in order: when the last entity's id equals the number of
+    entity starts (a plain count, no regex), that is the answer; otherwise every id is read.
+    """
+    last = _LAST_ID.search(text, max(start, end - 4096), end)
+    count = text.count("\n#", start, end)
+    if last is not None and int(last.group(1)) == count:
+        return count
+    ids = _ID.findall(text, start, end)
+    if not ids:
+        raise ExportError("the STEP writer made an empty DATA section")
+    return max(map(int, ids))
+
+
+_LAST_ID = re.compile(r"\n#(\d+)\s*=(?![\s\S]*\n#\d+\s*=)")
+
+
 def _append_attributes(text: str, rows: list[tuple[str, str, str]]) -> str:
     """``text`` (a one-product Part 21 file) with the attribute entities added to its DATA section.
 
@@ -178,10 +197,7 @@ def _append_attributes(text: str, rows: list[tuple[str, str, str]]) -> str:
     touching every entity from Python took ~0.3 s a file.
     """
     start, end = _data_section(text)
-    ids = _ID.findall(text, start, end)
-    if not ids:
-        raise ExportError("the STEP writer made an empty DATA section")
-    max_id = max(map(int, ids))
+    max_id = _max_entity_id(text, start, end)
     keyed: dict[str, list[int]] = {"PRODUCT_DEFINITION": [], "SHAPE_DEFINITION_REPRESENTATION": []}
     for m in _KEYED.finditer(text, start, end):
         keyed[m.group(2)].append(int(m.group(1)))
@@ -341,7 +357,7 @@ class _Doc:
             if rows or not data.isascii():
                 # OCC 7.9 writes non-ASCII names as raw UTF-8; Part 21 wants \X2\ escapes
                 # (they can only stand in strings, where the escape is what they mean)
-                text = _NON_ASCII.sub(_escape_run, data.decode("utf-8"))
+                text = data.decode("ascii") if data.isascii() else _NON_ASCII.sub(_escape_run, data.decode("utf-8"))
                 if rows:
                     text = _append_attributes(text, rows)
                 tmp.write_bytes(text.encode("ascii"))
