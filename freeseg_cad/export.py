@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 from contextlib import contextmanager
@@ -145,7 +146,7 @@ class _Background:
 
 
 class _Forked:
-    """``fn()`` in a forked child process (POSIX), started by :meth:`start`: the second core
+    """``fn()`` in a forked child process (Linux), started by :meth:`start`: the second core
     writes while this one does too.
 
     SIGINT and SIGTERM are blocked around the fork: a Ctrl-C landing there was otherwise raised
@@ -232,7 +233,9 @@ class _Inline:
 
 
 def _can_fork() -> bool:
-    return hasattr(os, "fork") and os.name == "posix" and not os.environ.get("FREESEG_NO_FORK")
+    """Linux only: on macOS a fork without exec is unsafe once system frameworks are loaded (a
+    CQ-editor session has Qt's), and Windows has none. ``FREESEG_NO_FORK=1`` turns it off."""
+    return hasattr(os, "fork") and sys.platform.startswith("linux") and not os.environ.get("FREESEG_NO_FORK")
 
 
 def points_table(res):

@@ -60,3 +60,24 @@ def test_inline_fallback_and_the_thread_re_raise(tmp_path):
     bad.start()
     with pytest.raises(ZeroDivisionError):
         bad.result()
+
+
+def test_assembly_is_the_same_written_here_or_by_the_child(tmp_path, monkeypatch):
+    import freeseg_cad as fs
+    from freeseg_cad.occ.step import read_step_metadata
+    from freeseg_cad.workpieces import sample_points, workpiece
+
+    res = fs.segment(sample_points(workpiece("bumps", 30.0), pitch_mm=1.0, noise_mm=0.0035, seed=2),
+                     toolpaths=False)
+    forked = res.export(tmp_path / "forked", report=False)
+    monkeypatch.setenv("FREESEG_NO_FORK", "1")
+    assert not _can_fork()
+    inline = res.export(tmp_path / "inline", report=False)
+
+    def data(p):
+        text = (p / "assembly.step").read_text()
+        return text[text.index("\nDATA;"):]
+
+    assert data(forked) == data(inline)
+    meta = read_step_metadata(inline / "assembly.step")
+    assert sorted(meta.named_faces) == sorted(r.id for r in res.regions)
