@@ -629,21 +629,20 @@ def order_segments(
     k = len(p0)
     if k == 0:
         return np.zeros(0, int), np.zeros(0, bool)
-    free = np.ones(k, bool)
+    # both ends of every segment as complex numbers, starts first: one |z - cur| and one argmin
+    # per step (the first minimum is a start on a tie, as "an end only if strictly nearer")
+    ends = np.concatenate([p0[:, 0] + 1j * p0[:, 1], p1[:, 0] + 1j * p1[:, 1]])
+    used = np.zeros(2 * k)  # 0, or inf once the segment is taken
     order = np.empty(k, int)
     rev = np.zeros(k, bool)
-    cur = p0[0] if start is None else np.asarray(start, float)
+    c = p0[0] if start is None else np.asarray(start, float)
+    cur = complex(c[0], c[1])
     for i in range(k):
-        d0 = np.where(free, np.hypot(p0[:, 0] - cur[0], p0[:, 1] - cur[1]), np.inf)
-        d1 = np.where(free, np.hypot(p1[:, 0] - cur[0], p1[:, 1] - cur[1]), np.inf)
-        j0, j1 = int(np.argmin(d0)), int(np.argmin(d1))
-        if d1[j1] < d0[j0]:
-            j, r = j1, True
-        else:
-            j, r = j0, False
+        m = int(np.argmin(np.abs(ends - cur) + used))
+        j, r = (m - k, True) if m >= k else (m, False)
         order[i], rev[i] = j, r
-        free[j] = False
-        cur = p0[j] if r else p1[j]
+        used[j] = used[j + k] = np.inf
+        cur = ends[j] if r else ends[j + k]
     return order, rev
 
 
