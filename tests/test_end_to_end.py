@@ -59,10 +59,9 @@ def test_outdir_layout_and_manifest(small_run):
         assert reg["kind"] in ("convex", "concave", "saddle")
         assert set(reg["cam"]) >= {"tool_type", "tool_diameter_mm", "spindle_rpm", "feed_mm_min", "stepover_mm",
                                    "scallop_height_mm", "depth_of_cut_mm"}
-        # every region wider than a few passes gets a path (slivers of a few mm2 can fall between passes: a
-        # known limitation, see docs/cam.md)
-        if reg["area_mm2"] > 4 * reg["cam"]["stepover_mm"] ** 2 * 4:
-            assert reg["toolpath"]["length_mm"] > 0, reg["id"]
+        # every region gets a path: a sliver narrower than the step-over between two passes gets one through
+        # its middle (docs/cam.md, "Slivers")
+        assert reg["toolpath"]["length_mm"] > 0 and reg["toolpath"]["cutting_mm"] > 0, reg["id"]
     c = m["comparison"]
     assert c["time_reduction"] == pytest.approx(1 - c["segmented"]["time_s"] / c["whole"]["time_s"])
     assert sum(r["area_mm2"] for r in m["regions"]) == pytest.approx(m["surface_area_mm2"], rel=1e-6)

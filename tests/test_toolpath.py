@@ -276,6 +276,31 @@ def test_drop_on_an_inclined_plane_is_exact():
     assert len(pl) == 2 and np.allclose(pl[:, 2], b + a * pl[:, 0] + R * (math.sqrt(1 + a * a) - 1))
 
 
+@pytest.mark.parametrize("angle", [0.0, 35.0])
+def test_a_sliver_between_two_passes_gets_one_through_its_middle(angle):
+    # a 0.4 mm strip whose grown extent (0.3 mm each side) is one step-over wide: the two passes at the
+    # extent's edges both miss it; the raster shifted by half a step-over runs along its middle
+    t = np.radians(angle)
+    along, across = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)])
+    origin = np.array([10.0, 10.0])
+
+    def inside(xy):
+        d = np.asarray(xy) - origin
+        return (np.abs(d @ across - 5.3) < 0.2) & (np.abs(d @ along - 5.0) < 5.0)
+
+    ac0 = rotate(origin[None], angle)[0]
+    seg = raster_segments(inside, angle_deg=angle, spacing_mm=1.0,
+                          extent=(ac0[0] - 0.3, ac0[0] + 10.3, ac0[1] + 4.8, ac0[1] + 5.8), domain=(0, 40, 0, 40))
+    assert len(seg) == 1
+    c = (np.vstack([seg.p0, seg.p1]) - origin) @ across
+    assert np.allclose(c, 5.3, atol=1e-3)
+    assert float(seg.lengths_mm[0]) == pytest.approx(10.0, abs=0.01)
+    # a region wide enough keeps its passes on the extent's edges (no shift)
+    wide = raster_segments(lambda xy: np.ones(len(xy), bool), angle_deg=angle, spacing_mm=1.0,
+                           extent=(ac0[0], ac0[0] + 10, ac0[1], ac0[1] + 3.0), domain=(-40, 80, -40, 80))
+    assert len(wide) == 4 and np.allclose(np.diff(rotate(wide.p0, angle)[:, 1]), 1.0, atol=1e-3)
+
+
 def test_raster_on_a_disc_reaches_its_boundary():
     centre, rad = np.array([10.0, 10.0]), 5.0
 

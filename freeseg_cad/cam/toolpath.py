@@ -407,12 +407,23 @@ def raster_segments(
     -------
     Segments
         Passes at ``c0 + k * s`` for ``k = 0..K`` with ``s = (c1 - c0) / K <= spacing_mm``: the
-        first and last on the region's extreme, so the tool centre reaches the boundary.
+        first and last on the region's extreme, so the tool centre reaches the boundary. Where
+        none of them crosses the region (a sliver narrower than the spacing lies between two
+        passes), the passes halfway between them instead (one through the middle of a sliver).
     """
     a_lo, a_hi, c_lo, c_hi = extent
     K = max(1, int(math.ceil((c_hi - c_lo) / spacing_mm - 1e-9)))
     s = (c_hi - c_lo) / K if c_hi > c_lo else spacing_mm
     cs = c_lo + s * np.arange(K + 1)
+    opts = (inside, angle_deg, s, a_lo, a_hi, domain, sample_mm, bisect, min_length_mm)
+    seg = _passes(cs, *opts)
+    if len(seg) == 0 and c_hi > c_lo:
+        seg = _passes(cs[:-1] + 0.5 * s, *opts)
+    return seg
+
+
+def _passes(cs, inside, angle_deg, s, a_lo, a_hi, domain, sample_mm, bisect, min_length_mm) -> Segments:
+    """The parts inside the region of the passes at offsets ``cs`` (see :func:`raster_segments`)."""
     t = math.radians(angle_deg)
     ct, st = math.cos(t), math.sin(t)
     x0, x1, y0, y1 = domain
