@@ -435,20 +435,37 @@ def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = 
     import pyarrow.csv  # noqa: F401  (the thread imports nothing: a Ctrl-C during an import deadlocked it)
 
     table = points_table(res)  # built here for the same reason (pyarrow imports pandas on first use)
+    man = manifest_dict(res)
     with atomic_outdir(out, force=force) as tmp:
         # pyarrow formats the CSV without the GIL: it runs beside the STEP translation (~1 s at 1e6 rows)
         csv_done = _Background(_write_csv, tmp / "points.csv", table)
         assembly = _assembly_job(res, tmp, solid=solid)
+        pages = _report_job(res, man, tmp) if report else None
+        jobs = [j for j in (assembly, pages) if j is not None]
         try:
-            if assembly is not None:
-                assembly.start()  # forks before the thread starts
+            for job in jobs:
+                job.start()  # forks before the thread starts
             csv_done.start()
-            _write_rest(res, tmp, csv_done, assembly, report=report, progress=progress)
+            _write_rest(res, man, tmp, csv_done, assembly, pages, progress=progress)
         finally:
-            if assembly is not None:
-                assembly.kill()  # only still running if something failed
+            for job in jobs:
+                job.kill()  # only still running if something failed
             csv_done.join()  # before the temporary folder is removed or moved
     return out
+
+
+def _report_job(res, man: dict, tmp: Path):
+    """The job that writes report.html and plots/ (forked where possible, like the assembly: the
+    plots, ~0.7 s at 1e6 points, then run beside the STEP files); None without matplotlib."""
+    try:
+        from .report import write_report
+    except ImportError:
+        return None
+
+    def write() -> None:
+        write_report(tmp, man, res)
+
+    return _Forked(write) if _can_fork() else _Inline(write)
 
 
 def _assembly_job(res, tmp: Path, *, solid: bool):
@@ -474,9 +491,9 @@ def _assembly_job(res, tmp: Path, *, solid: bool):
     return _Forked(write) if _can_fork() else _Inline(write)
 
 
-def _write_rest(res, tmp: Path, csv_done: _Background, assembly, *, report: bool, progress) -> None:
-    """Everything of an OUTDIR but points.csv (``csv_done``) and assembly.step (``assembly``)."""
-    man = manifest_dict(res)
+def _write_rest(res, man: dict, tmp: Path, csv_done: _Background, assembly, pages, *, progress) -> None:
+    """Everything of an OUTDIR but the jobs' own files: points.csv (``csv_done``), assembly.step
+    (``assembly``) and the report (``pages``, or None), which it waits for."""
     seg = res.segmentation
     if seg is not None and seg.regions:
         from .constants import KIND_COLOURS
@@ -499,11 +516,6 @@ def _write_rest(res, tmp: Path, csv_done: _Background, assembly, *, report: bool
     progress("wrote points.csv")
     write_setup_sheet(tmp / "setup_sheet.csv", man)
     (tmp / "manifest.json").write_text(json.dumps(man, indent=2, allow_nan=False) + "\n")
-    if report:
-        try:
-            from .report import write_report
-        except ImportError:
-            write_report = None
-        if write_report is not None:
-            write_report(tmp, man, res)
-            progress("wrote report.html and plots/")
+    if pages is not None:
+        pages.wait()
+        progress("wrote report.html and plots/")
