@@ -233,9 +233,16 @@ class _Inline:
 
 
 def _can_fork() -> bool:
-    """Linux only: on macOS a fork without exec is unsafe once system frameworks are loaded (a
-    CQ-editor session has Qt's), and Windows has none. ``FREESEG_NO_FORK=1`` turns it off."""
-    return hasattr(os, "fork") and sys.platform.startswith("linux") and not os.environ.get("FREESEG_NO_FORK")
+    """Linux only (on macOS a fork without exec is unsafe once system frameworks are loaded, and
+    Windows has none), and only from a process with one Python thread: a child inherits the locks
+    other threads hold (an import lock held mid-import would hang its own first import), so inside
+    a threaded host such as a GUI the jobs run inline. ``FREESEG_NO_FORK=1`` turns it off."""
+    return (
+        hasattr(os, "fork")
+        and sys.platform.startswith("linux")
+        and not os.environ.get("FREESEG_NO_FORK")
+        and threading.active_count() == 1
+    )
 
 
 def points_table(res):

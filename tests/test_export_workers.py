@@ -45,6 +45,19 @@ def test_killing_a_running_child_reaps_it_at_once():
     child.wait()
 
 
+def test_no_fork_while_other_threads_run():
+    import threading
+
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        assert not _can_fork()
+    finally:
+        stop.set()
+        t.join()
+
+
 def test_inline_fallback_and_the_thread_re_raise(tmp_path):
     seen = []
     job = _Inline(lambda: seen.append(1))
