@@ -11,9 +11,7 @@ import json
 import os
 import shutil
 import signal
-import sys
 import tempfile
-import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -21,6 +19,8 @@ import numpy as np
 
 from .constants import KINDS
 from .errors import ExportError
+from .workers import Background
+from .workers import job as _job
 
 __all__ = ["write_outdir", "check_outdir_target", "atomic_outdir", "manifest_dict", "write_points_csv"]
 
@@ -104,145 +104,6 @@ def atomic_outdir(outdir: str | Path, *, force: bool = False):
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
-
-
-class _Background:
-    """``fn(*args)`` in a daemon thread, started by :meth:`start`; :meth:`result` joins it and
-    re-raises its exception.
-
-    A plain thread, not a ``ThreadPoolExecutor``: a Ctrl-C landing inside ``submit`` left the
-    executor's shutdown waiting forever (tests/test_interrupt.py). SIGINT and SIGTERM are blocked
-    while the thread starts (it inherits the mask, so they always reach the main thread), and the
-    caller joins it in a ``finally``: an interrupted run never leaves the thread writing into a
-    folder being removed, nor running into the interpreter's shutdown.
-    """
-
-    def __init__(self, fn, *args) -> None:
-        self._exc: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True, name="freeseg-background")
-
-    def start(self) -> None:
-        sigs = {signal.SIGINT, signal.SIGTERM}
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-        try:
-            self._thread.start()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-    def _run(self, fn, args) -> None:
-        try:
-            fn(*args)
-        except BaseException as exc:  # handed to the main thread by result()
-            self._exc = exc
-
-    def join(self) -> None:
-        if self._thread.is_alive():
-            self._thread.join()
-
-    def result(self) -> None:
-        self.join()
-        if self._exc is not None:
-            raise self._exc
-
-
-class _Forked:
-    """``fn()`` in a forked child process (Linux), started by :meth:`start`: the second core
-    writes while this one does too.
-
-    SIGINT and SIGTERM are blocked around the fork: a Ctrl-C landing there was otherwise raised
-    inside an at-fork callback (logging's), where Python ignores exceptions, and the run carried on.
-    The child restores their default actions (a Ctrl-C simply ends it; the parent cleans up),
-    reports an exception's message through a pipe and leaves by ``os._exit``. The parent must
-    :meth:`wait` (raises :class:`ExportError` with the child's message) or :meth:`kill` it before
-    the temporary folder goes. Start it before any thread.
-    """
-
-    def __init__(self, fn) -> None:
-        self._fn = fn
-        self._pid: int | None = None
-        self._r: int | None = None
-
-    def start(self) -> None:
-        sigs = {signal.SIGINT, signal.SIGTERM}
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-        try:
-            r, w = os.pipe()
-            pid = os.fork()
-            if pid == 0:  # pragma: no cover - the child (coverage does not follow it)
-                self._child(r, w, old)
-            os.close(w)
-            self._pid, self._r = pid, r
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a pending Ctrl-C is raised here
-
-    def _child(self, r: int, w: int, mask) -> None:  # pragma: no cover - runs in the child
-        code = 0
-        try:
-            os.close(r)
-            signal.signal(signal.SIGINT, signal.SIG_DFL)
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-            self._fn()
-        except BaseException as exc:
-            code = 1
-            try:
-                os.write(w, (str(exc) or type(exc).__name__).encode("utf-8", "replace")[:8000])
-            except BaseException:
-                pass
-        finally:
-            os._exit(code)
-
-    def wait(self) -> None:
-        if self._pid is None:
-            return
-        _, status = os.waitpid(self._pid, 0)
-        self._pid = None
-        with os.fdopen(self._r, "rb") as f:
-            msg = f.read().decode("utf-8", "replace").strip()
-        code = os.waitstatus_to_exitcode(status)
-        if code != 0:
-            raise ExportError(msg or f"the STEP writer process ended with status {code}")
-
-    def kill(self) -> None:
-        if self._pid is None:
-            return
-        try:
-            os.kill(self._pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        os.waitpid(self._pid, 0)
-        self._pid = None
-        os.close(self._r)
-        self._r = None
-
-
-class _Inline:
-    """:class:`_Forked`'s interface where there is no fork: ``wait()`` runs ``fn()`` here."""
-
-    def __init__(self, fn) -> None:
-        self._fn = fn
-
-    def start(self) -> None:
-        pass
-
-    def wait(self) -> None:
-        self._fn()
-
-    def kill(self) -> None:
-        pass
-
-
-def _can_fork() -> bool:
-    """Linux only (on macOS a fork without exec is unsafe once system frameworks are loaded, and
-    Windows has none), and only from a process with one Python thread: a child inherits the locks
-    other threads hold (an import lock held mid-import would hang its own first import), so inside
-    a threaded host such as a GUI the jobs run inline. ``FREESEG_NO_FORK=1`` turns it off."""
-    return (
-        hasattr(os, "fork")
-        and sys.platform.startswith("linux")
-        and not os.environ.get("FREESEG_NO_FORK")
-        and threading.active_count() == 1
-    )
 
 
 def points_table(res):
@@ -445,7 +306,7 @@ def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = 
     man = manifest_dict(res)
     with atomic_outdir(out, force=force) as tmp:
         # pyarrow formats the CSV without the GIL: it runs beside the STEP translation (~1 s at 1e6 rows)
-        csv_done = _Background(_write_csv, tmp / "points.csv", table)
+        csv_done = Background(_write_csv, tmp / "points.csv", table)
         assembly = _assembly_job(res, tmp, solid=solid)
         pages = _report_job(res, man, tmp) if report else None
         jobs = [j for j in (assembly, pages) if j is not None]
@@ -472,13 +333,14 @@ def _report_job(res, man: dict, tmp: Path):
     def write() -> None:
         write_report(tmp, man, res)
 
-    return _Forked(write) if _can_fork() else _Inline(write)
+    return _job(write, what="the report writer")
 
 
 def _assembly_job(res, tmp: Path, *, solid: bool):
-    """The job that writes assembly.step: a :class:`_Forked` child where the platform allows
+    """The job that writes assembly.step: a forked child where the platform allows
     (the assembly's translation, ~1.3 s at 1e6 points, then runs on the second core while this
-    process writes the region files), else :class:`_Inline`; not started. None without regions."""
+    process writes the region files), else inline (:func:`freeseg_cad.workers.job`); not started.
+    None without regions."""
     seg = res.segmentation
     if seg is None or not seg.regions:
         return None
@@ -495,10 +357,10 @@ def _assembly_job(res, tmp: Path, *, solid: bool):
     def write() -> None:
         write_assembly_step(tmp / "assembly.step", parts, solid=block, name="freeseg")
 
-    return _Forked(write) if _can_fork() else _Inline(write)
+    return _job(write, what="the assembly writer")
 
 
-def _write_rest(res, man: dict, tmp: Path, csv_done: _Background, assembly, pages, *, progress) -> None:
+def _write_rest(res, man: dict, tmp: Path, csv_done: Background, assembly, pages, *, progress) -> None:
     """Everything of an OUTDIR but the jobs' own files: points.csv (``csv_done``), assembly.step
     (``assembly``) and the report (``pages``, or None), which it waits for."""
     seg = res.segmentation

@@ -196,20 +196,56 @@ def segment(
     t = dict(res.timings_s)
     t["read"] = t_read
     t0 = time.perf_counter()
-    from .regions import segment_surface
-
-    seg = segment_surface(
-        res.fit.surface, res.fit.uv, res.kinds, res.curvature.k1,
-        clusters=clusters, boundary=boundary, seed=seed, progress=_stage_reporter(progress),
-    )
-    t["segment"] = time.perf_counter() - t0
-    progress(f"{len(seg.regions)} regions ({boundary} boundaries)")
-    t0 = time.perf_counter()
     from .cam import plan_cam
+    from .regions import segment_surface
+    from .workers import Forked, can_fork
 
-    plan = plan_cam(res.fit.surface, seg.regions, seg.locate, tools=tool_lib, machine=mach,
-                    scallop_mm=scallop_mm, toolpaths=toolpaths, progress=progress)
-    t["cam"] = time.perf_counter() - t0
+    def plan_for(regions, locate, say):
+        return plan_cam(res.fit.surface, regions, locate, tools=tool_lib, machine=mach,
+                        scallop_mm=scallop_mm, toolpaths=toolpaths, progress=say)
+
+    cam_job = None
+    t_cam = {}
+
+    def start_cam(summaries, locate) -> None:
+        # the CAM plan needs no faces: a forked child plans (and makes the tool paths) while this
+        # process trims; its progress lines are replayed here in order afterwards
+        nonlocal cam_job
+        if not can_fork():
+            return
+
+        def child():
+            said: list[str] = []
+            t1 = time.perf_counter()
+            plan = plan_for(summaries, locate, said.append)
+            return plan, said, time.perf_counter() - t1
+
+        cam_job = Forked(child, what="the CAM planner")
+        cam_job.start()
+        t_cam["start"] = time.perf_counter()
+
+    try:
+        seg = segment_surface(
+            res.fit.surface, res.fit.uv, res.kinds, res.curvature.k1,
+            clusters=clusters, boundary=boundary, seed=seed, progress=_stage_reporter(progress),
+            before_trim=start_cam,
+        )
+        t["segment"] = time.perf_counter() - t0
+        progress(f"{len(seg.regions)} regions ({boundary} boundaries)")
+        t0 = time.perf_counter()
+        if cam_job is not None:
+            plan, said, t_plan = cam_job.result()
+            for line in said:
+                progress(line)
+            # the stage's own time, and what was left of it once the trimming was done
+            t["cam"] = time.perf_counter() - t0
+            t["cam_in_parallel"] = t_plan
+        else:
+            plan = plan_for(seg.regions, seg.locate, progress)
+            t["cam"] = time.perf_counter() - t0
+    finally:
+        if cam_job is not None:
+            cam_job.kill()
     opts = {"clusters": clusters, "boundary": boundary, "scallop_mm": scallop_mm, "toolpaths": toolpaths,
             "smoothing": smoothing, "seed": seed,
             "tools": str(getattr(tool_lib, "source", tools)), "machine": str(getattr(mach, "source", machine))}

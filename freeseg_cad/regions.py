@@ -61,7 +61,7 @@ from .cluster import ClusterSites, cluster_kinds
 from .constants import KINDS
 from .surface import BSplineSurface
 
-__all__ = ["Region", "Segmentation", "segment_surface", "partition_areas", "surface_area"]
+__all__ = ["Region", "RegionSummary", "Segmentation", "segment_surface", "partition_areas", "surface_area"]
 
 BOUNDARY_MODES = ("refined", "paper")
 
@@ -225,14 +225,31 @@ class Segmentation:
         -------
         (k,) int
         """
-        xy = np.asarray(xy, float).reshape(-1, 2)
         tree = self._tree
         if tree is None:
             from scipy.spatial import cKDTree
 
             tree = cKDTree(self.sites_uv)
-        _, near = tree.query(xy, workers=-1)
-        return self.site_region[near]
+        return _nearest_region(tree, self.site_region, xy)
+
+
+def _nearest_region(tree, site_region: np.ndarray, xy) -> np.ndarray:
+    """Region of the nearest site of each (u, v) point (the Voronoi property), (k,) int."""
+    _, near = tree.query(np.asarray(xy, float).reshape(-1, 2), workers=-1)
+    return site_region[near]
+
+
+@dataclass(frozen=True)
+class RegionSummary:
+    """A region before its face exists (what :func:`segment_surface` hands ``before_trim``; enough
+    for the CAM planner, :class:`freeseg_cad.cam.RegionLike`). Fields as :class:`Region`'s."""
+
+    id: str
+    kind: str
+    area_mm2: float
+    points: int
+    purity: float
+    min_radius_of_curvature_mm: float | None
 
 
 # -- the stage ------------------------------------------------------------------------------------
@@ -393,6 +410,7 @@ def segment_surface(
     min_region_share: float = 5e-4,
     harmless_share: float = 0.01,
     check_faces: bool | str = True,
+    before_trim: Callable[[tuple, Callable], None] | None = None,
 ) -> Segmentation:
     """Segment the fitted surface into regions of one kind each, as trimmed faces.
 
@@ -437,6 +455,11 @@ def segment_surface(
         ``BRepCheck_Analyzer`` itself (~1 s more at 1e6 points; see
         :func:`freeseg_cad.occ.trim.build_trimmed_faces`). Off only where the faces are checked
         later anyway (``check_outdir.py invariants`` runs the full analyzer).
+    before_trim : callable, optional
+        ``before_trim(summaries, locate)``, called once the regions are known and before their
+        faces are built: ``summaries`` a tuple of :class:`RegionSummary` (ids, kinds, areas,
+        minimum radii), ``locate(xy)`` the region index of (k, 2) points. Lets the caller start
+        work that needs no faces (the CAM plan) beside the trimming.
 
     Returns
     -------
@@ -539,10 +562,6 @@ def segment_surface(
     timings["boundary"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    say(f"segmentation: trimming {part.n_regions} sub-faces")
-    tf = build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False, check=check_faces)
-    timings["trim"] = time.perf_counter() - t
-    t = time.perf_counter()
     areas, total = partition_areas(surface, part)
     timings["areas"] = time.perf_counter() - t
 
@@ -554,22 +573,39 @@ def segment_surface(
     kmax = np.zeros(n_reg)
     np.maximum.at(kmax, point_region, kpos)
     width = max(2, len(str(n_reg)))
-    regions = []
-    site_ids = np.arange(m)
-    for r in range(n_reg):
-        regions.append(
-            Region(
-                id=f"R{r + 1:0{width}d}",
-                kind=KINDS[int(region_kind[r])],
-                shape=tf.shapes[r],
-                area_mm2=float(areas[r]),
-                points=int(counts[r]),
-                purity=float(good[r] / counts[r]) if counts[r] else 1.0,
-                min_radius_of_curvature_mm=float(1.0 / kmax[r]) if kmax[r] > 0 else None,
-                site_indices=site_ids[site_region == r],
-                centroid_uv=cen[r],
-            )
+    summaries = tuple(
+        RegionSummary(
+            id=f"R{r + 1:0{width}d}",
+            kind=KINDS[int(region_kind[r])],
+            area_mm2=float(areas[r]),
+            points=int(counts[r]),
+            purity=float(good[r] / counts[r]) if counts[r] else 1.0,
+            min_radius_of_curvature_mm=float(1.0 / kmax[r]) if kmax[r] > 0 else None,
         )
+        for r in range(n_reg)
+    )
+    if before_trim is not None:
+        before_trim(summaries, functools.partial(_nearest_region, tree, site_region))
+
+    t = time.perf_counter()
+    say(f"segmentation: trimming {part.n_regions} sub-faces")
+    tf = build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False, check=check_faces)
+    timings["trim"] = time.perf_counter() - t
+    site_ids = np.arange(m)
+    regions = [
+        Region(
+            id=sm.id,
+            kind=sm.kind,
+            shape=tf.shapes[r],
+            area_mm2=sm.area_mm2,
+            points=sm.points,
+            purity=sm.purity,
+            min_radius_of_curvature_mm=sm.min_radius_of_curvature_mm,
+            site_indices=site_ids[site_region == r],
+            centroid_uv=cen[r],
+        )
+        for r, sm in enumerate(summaries)
+    ]
     return Segmentation(
         regions=tuple(regions),
         sites_uv=graph.sites_uv,

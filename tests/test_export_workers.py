@@ -8,7 +8,10 @@ import time
 import pytest
 
 from freeseg_cad.errors import ExportError
-from freeseg_cad.export import _Background, _can_fork, _Forked, _Inline
+from freeseg_cad.workers import Background as _Background
+from freeseg_cad.workers import Forked as _Forked
+from freeseg_cad.workers import Inline as _Inline
+from freeseg_cad.workers import can_fork as _can_fork
 
 needs_fork = pytest.mark.skipif(not _can_fork(), reason="no fork on this platform")
 
@@ -26,8 +29,24 @@ def test_forked_child_does_the_work_and_reports_its_failure(tmp_path):
 
     bad = _Forked(fail)
     bad.start()
-    with pytest.raises(ExportError, match="the face of R03 is not a face"):
+    with pytest.raises(ValueError, match="the face of R03 is not a face"):  # the child's own exception
         bad.wait()
+    assert _Forked(lambda: {"plan": [1.5, "R01"]}).result() is None  # not started: nothing to return
+    big = _Forked(lambda: bytes(5_000_000))  # more than a pipe holds: read before the child is reaped
+    big.start()
+    assert big.result() == bytes(5_000_000)
+
+    class Unpicklable(Exception):
+        def __reduce__(self):
+            raise TypeError("no")
+
+    def odd():
+        raise Unpicklable("kernel said no")
+
+    o = _Forked(odd)
+    o.start()
+    with pytest.raises(ExportError, match="kernel said no"):
+        o.result()
 
 
 @needs_fork
@@ -94,3 +113,34 @@ def test_assembly_is_the_same_written_here_or_by_the_child(tmp_path, monkeypatch
     assert data(forked) == data(inline)
     meta = read_step_metadata(inline / "assembly.step")
     assert sorted(meta.named_faces) == sorted(r.id for r in res.regions)
+
+
+@needs_fork
+def test_a_worker_dies_with_its_parent(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    code = ("import time\nfrom freeseg_cad.workers import Forked\nj = Forked(lambda: time.sleep(120))\nj.start()\n"
+            "print(j._pid, flush=True)\ntime.sleep(120)\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    child = int(p.stdout.readline())
+    os.kill(p.pid, signal.SIGKILL)  # no handler, no finally: only the kernel can stop the worker
+    p.wait()
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 10:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        # a zombie (dead, parent not yet re-assigned or reaping) counts as gone
+        try:
+            with open(f"/proc/{child}/stat") as f:
+                if f.read().split(")")[-1].split()[0] == "Z":
+                    break
+        except FileNotFoundError:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(child, signal.SIGKILL)
+        pytest.fail("the worker outlived its parent")
