@@ -86,14 +86,12 @@ def interrupt(args: list, work: Path, sig: int, phase: str) -> tuple[int, str]:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_leaves_nothing(tmp_path, cloud, sig, phase):
     code, err = interrupt(["segment", cloud, "-o", "out", "--no-toolpaths"], tmp_path, sig, phase)
-    assert code != 0, err
-    if sig == signal.SIGINT or phase == "export":
-        # Python's handler ran: the CLI says so in one line, no traceback, exit 130. Under
-        # ``python -m freeseg_cad.cli`` the process then sometimes dies by SIGINT instead (-2; seen
-        # in 8 of 25 early interrupts, never with the ``freeseg`` console script, cause not found
-        # in freeseg_cad): both are a correct Ctrl-C status.
-        assert code in (130, -signal.SIGINT), err
-        assert "freeseg: interrupted" in err and "Traceback" not in err, err
+    # SIGTERM is handled like Ctrl-C for the whole command: the CLI says so in one line, no traceback,
+    # exit 130. Under ``python -m freeseg_cad.cli`` the process then sometimes dies by SIGINT instead
+    # (-2; seen in 8 of 25 early interrupts, never with the ``freeseg`` console script, cause not found
+    # in freeseg_cad): both are a correct Ctrl-C status.
+    assert code in (130, -signal.SIGINT), err
+    assert "freeseg: interrupted" in err and "Traceback" not in err, err
     assert not (tmp_path / "out").exists()
     assert debris(tmp_path) == []
 
