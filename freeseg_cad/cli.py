@@ -7,9 +7,7 @@ Exit codes: 0 done; 2 bad input or usage (one line on stderr beginning ``freeseg
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
-import signal
 import sys
 from pathlib import Path
 
@@ -188,24 +186,6 @@ def _cmd_report(a) -> int:
     return 0
 
 
-@contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """SIGTERM raises KeyboardInterrupt for the whole command (like Ctrl-C: one line, exit 130, the
-    forked workers killed and reaped), not only once the output folder exists."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``freeseg`` console script."""
     from .errors import FreesegError
@@ -215,7 +195,9 @@ def main(argv: list[str] | None = None) -> int:
     verbose = getattr(a, "verbose", False)
     try:
         fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report}[a.command]
-        with _sigterm_as_interrupt():
+        from .workers import sigterm_as_interrupt
+
+        with sigterm_as_interrupt():  # for the whole command, like Ctrl-C: one line, exit 130
             return fn(a)
     except FreesegError as exc:
         msg = str(exc).replace("\n", " ")

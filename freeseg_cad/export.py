@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -19,7 +18,7 @@ import numpy as np
 
 from .constants import KINDS
 from .errors import ExportError
-from .workers import Background
+from .workers import Background, sigterm_as_interrupt
 from .workers import job as _job
 
 __all__ = ["write_outdir", "check_outdir_target", "atomic_outdir", "manifest_dict", "write_points_csv"]
@@ -59,28 +58,11 @@ def _existing_ancestor(out: Path) -> Path:
 
 
 @contextmanager
-def _terminate_as_interrupt():
-    """Turn SIGTERM into KeyboardInterrupt while a temporary output exists, so cleanup runs."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
-@contextmanager
 def atomic_outdir(outdir: str | Path, *, force: bool = False):
     """Yield a temporary folder; on success move it to ``outdir``; on any failure remove it."""
     out = check_outdir_target(outdir, force=force)
     parent = _existing_ancestor(out)  # the temporary folders live here, on the same file system
-    with _terminate_as_interrupt():
+    with sigterm_as_interrupt():  # so the cleanup below runs
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-tmp-", dir=parent))
         umask = os.umask(0)
         os.umask(umask)

@@ -205,7 +205,6 @@ def segment(
                         scallop_mm=scallop_mm, toolpaths=toolpaths, progress=say)
 
     cam_job = None
-    t_cam = {}
 
     def start_cam(summaries, locate) -> None:
         # the CAM plan needs no faces: a forked child plans (and makes the tool paths) while this
@@ -222,7 +221,6 @@ def segment(
 
         cam_job = Forked(child, what="the CAM planner")
         cam_job.start()
-        t_cam["start"] = time.perf_counter()
 
     try:
         seg = segment_surface(

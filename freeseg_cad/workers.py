@@ -16,6 +16,7 @@ every job it started, in a ``finally``, before removing what the job writes into
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import signal
@@ -24,9 +25,27 @@ import threading
 
 from .errors import ExportError
 
-__all__ = ["Background", "Forked", "Inline", "can_fork"]
+__all__ = ["Background", "Forked", "Inline", "can_fork", "sigterm_as_interrupt"]
 
 _SIGS = {signal.SIGINT, signal.SIGTERM}
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt inside the block (in the main thread; elsewhere a no-op), so
+    the ``finally`` clauses that kill workers and remove temporary output run as on a Ctrl-C."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def can_fork() -> bool:
