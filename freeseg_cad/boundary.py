@@ -551,10 +551,6 @@ def refined_sites(
     ``interior_factor`` times coarser than ``spacing_mm``, kept only where no boundary sample is
     nearer than its own spacing, fill the rest.
 
-    Measured (``benchmarks/bench_segmentation.py``, 1e6 points, spacing 1 mm): 800-1250 boundary
-    edges and point purity 0.998-0.999 on the workpieces; a fixed 1 mm spacing gave 1300-1850 edges
-    for 0.998-0.9993, the gradient normals instead of the chord ones 0.0005 less purity.
-
     Parameters
     ----------
     uv : (n, 2) float
@@ -583,12 +579,68 @@ def refined_sites(
     -------
     RefinedSites
     """
-    from scipy import ndimage
-    from scipy.spatial import cKDTree
-
     u0, u1, v0, v1 = _check_domain(domain)
-    uv = np.asarray(uv, float)
-    kinds = np.asarray(kinds).astype(np.int64)
+    ras = _kind_raster(np.asarray(uv, float), np.asarray(kinds).astype(np.int64), (u0, u1, v0, v1), raster_mm,
+                       n_kinds, smooth_cells)
+    X, N, A, B = _boundary_samples(ras)
+    spacing = float(spacing_mm)
+    s_max = spacing * max(1.0, float(max_spacing_factor))
+    local = np.zeros(0)
+    pair_uv, pair_kind, n_pairs = np.zeros((0, 2)), np.zeros(0, np.int64), 0
+    if len(X):
+        # deterministic order: along v then u, so the thinning is reproducible
+        order = np.lexsort((X[:, 0], X[:, 1]))
+        X, N, A, B = X[order], N[order], A[order], B[order]
+        local = _local_spacing(X, N, A, B, spacing, s_max, chord_tol_factor * spacing, ras.cell_mm)
+        # sharply curved stretches first, so that small features get their samples
+        order = np.argsort(local, kind="stable")
+        keep = order[_thin_variable(X[order], local[order], s_max)]
+        Xk, Nk, sk = X[keep], N[keep], local[keep]
+        if chord_normals:
+            Nk = _chord_normals(Xk, Nk, A[keep], B[keep], sk)
+        delta = (sk / 4.0)[:, None]
+        pair_uv = np.vstack([Xk + delta * Nk, Xk - delta * Nk])
+        pair_kind = np.concatenate([A[keep], B[keep]])
+        n_pairs = len(keep)
+    lat = _interior_sites(ras, X, local, spacing * interior_factor, s_max)
+    sites = np.vstack([pair_uv, lat])
+    kind = np.concatenate([pair_kind, ras.kind_at(lat)]).astype(np.int8)
+    return RefinedSites(sites, kind, int(n_pairs), ras.cell_mm, spacing)
+
+
+@dataclass(frozen=True, eq=False)
+class _KindRaster:
+    """The points' kinds on a raster: smoothed shares per kind, the majority label, their gradients."""
+
+    domain: tuple
+    hu: float
+    hv: float
+    share: np.ndarray  # (ni, nj, k)
+    lab: np.ndarray  # (ni, nj)
+    grad: np.ndarray  # (k, 2, ni, nj)
+
+    @property
+    def cell_mm(self) -> float:
+        return float(max(self.hu, self.hv))
+
+    def centres(self) -> tuple[np.ndarray, np.ndarray]:
+        u0, _, v0, _ = self.domain
+        ni, nj = self.lab.shape
+        return u0 + self.hu * (np.arange(ni) + 0.5), v0 + self.hv * (np.arange(nj) + 0.5)
+
+    def kind_at(self, xy: np.ndarray) -> np.ndarray:
+        u0, _, v0, _ = self.domain
+        ni, nj = self.lab.shape
+        i = np.clip(((xy[:, 0] - u0) / self.hu).astype(np.int64), 0, ni - 1)
+        j = np.clip(((xy[:, 1] - v0) / self.hv).astype(np.int64), 0, nj - 1)
+        return self.lab[i, j]
+
+
+def _kind_raster(uv, kinds, domain, raster_mm: float, n_kinds: int, smooth_cells: float) -> _KindRaster:
+    """Majority kind per cell (empty cells from the nearest filled one), shares smoothed by a Gaussian."""
+    from scipy import ndimage
+
+    u0, u1, v0, v1 = domain
     ni = max(2, int(np.ceil((u1 - u0) / raster_mm)))
     nj = max(2, int(np.ceil((v1 - v0) / raster_mm)))
     hu, hv = (u1 - u0) / ni, (v1 - v0) / nj
@@ -609,23 +661,26 @@ def refined_sites(
             [ndimage.gaussian_filter(share[..., k], smooth_cells, mode="nearest") for k in range(n_kinds)],
             axis=2,
         )
-    lab = share.argmax(axis=2)
-    gi = np.stack([np.gradient(share[..., k], hu, hv) for k in range(n_kinds)])  # (k, 2, ni, nj)
-    cu = u0 + hu * (np.arange(ni) + 0.5)
-    cv = v0 + hv * (np.arange(nj) + 0.5)
+    grad = np.stack([np.gradient(share[..., k], hu, hv) for k in range(n_kinds)])  # (k, 2, ni, nj)
+    return _KindRaster(tuple(domain), hu, hv, share, share.argmax(axis=2), grad)
+
+
+def _boundary_samples(ras: _KindRaster):
+    """Where neighbouring cells differ in kind: the point of equal smoothed shares and the boundary normal.
+
+    Returns ``X (b, 2)``, unit normals ``N (b, 2)`` and the two kinds ``A, B (b,)``.
+    """
+    share, lab, gi = ras.share, ras.lab, ras.grad
+    ni, nj = lab.shape
+    cu, cv = ras.centres()
     xs, ns, ka, kb = [], [], [], []
     for axis in (0, 1):
-        if axis == 0:
-            pa = (slice(0, ni - 1), slice(None))
-            pb = (slice(1, ni), slice(None))
-        else:
-            pa = (slice(None), slice(0, nj - 1))
-            pb = (slice(None), slice(1, nj))
-        la, lb = lab[pa], lab[pb]
-        diff = np.nonzero(la != lb)
+        pa = (slice(0, ni - 1), slice(None)) if axis == 0 else (slice(None), slice(0, nj - 1))
+        pb = (slice(1, ni), slice(None)) if axis == 0 else (slice(None), slice(1, nj))
+        diff = np.nonzero(lab[pa] != lab[pb])
         if len(diff[0]) == 0:
             continue
-        ia, ja = diff[0] + (pa[0].start or 0), diff[1] + (pa[1].start or 0)
+        ia, ja = diff[0], diff[1]
         ib, jb = ia + (axis == 0), ja + (axis == 1)
         a, b = lab[ia, ja], lab[ib, jb]
         phi_a = share[ia, ja, a] - share[ia, ja, b]
@@ -633,58 +688,30 @@ def refined_sites(
         t = np.clip(phi_a / np.where(phi_a - phi_b > 0, phi_a - phi_b, 1.0), 0.0, 1.0)
         pa_xy = np.column_stack([cu[ia], cv[ja]])
         pb_xy = np.column_stack([cu[ib], cv[jb]])
-        x = pa_xy + t[:, None] * (pb_xy - pa_xy)
-        ga = gi[a, :, ia, ja] - gi[b, :, ia, ja]
-        gb = gi[a, :, ib, jb] - gi[b, :, ib, jb]
-        g = (1 - t)[:, None] * ga + t[:, None] * gb
+        g = (1 - t)[:, None] * (gi[a, :, ia, ja] - gi[b, :, ia, ja]) + t[:, None] * (gi[a, :, ib, jb] - gi[b, :, ib, jb])
         norm = np.hypot(g[:, 0], g[:, 1])
-        fallback = pa_xy - pb_xy
-        g = np.where((norm > 1e-12)[:, None], g, fallback)
-        g /= np.hypot(g[:, 0], g[:, 1])[:, None]
-        xs.append(x)
-        ns.append(g)
+        g = np.where((norm > 1e-12)[:, None], g, pa_xy - pb_xy)
+        xs.append(pa_xy + t[:, None] * (pb_xy - pa_xy))
+        ns.append(g / np.hypot(g[:, 0], g[:, 1])[:, None])
         ka.append(a)
         kb.append(b)
-    spacing = float(spacing_mm)
-    s_max = spacing * max(1.0, float(max_spacing_factor))
-    if xs:
-        X = np.vstack(xs)
-        N = np.vstack(ns)
-        A = np.concatenate(ka)
-        B = np.concatenate(kb)
-        # deterministic order: along v then u, so the thinning is reproducible
-        order = np.lexsort((X[:, 0], X[:, 1]))
-        X, N, A, B = X[order], N[order], A[order], B[order]
-        local = _local_spacing(X, N, A, B, spacing, s_max, chord_tol_factor * spacing, float(max(hu, hv)))
-        # sharply curved stretches first, so that small features get their samples
-        order = np.argsort(local, kind="stable")
-        keep = order[_thin_variable(X[order], local[order], s_max)]
-        Xk, Nk, sk = X[keep], N[keep], local[keep]
-        if chord_normals:
-            Nk = _chord_normals(Xk, Nk, A[keep], B[keep], sk)
-        delta = (sk / 4.0)[:, None]
-        pair_uv = np.vstack([Xk + delta * Nk, Xk - delta * Nk])
-        pair_kind = np.concatenate([A[keep], B[keep]])
-        n_pairs = len(keep)
-    else:
-        X = np.zeros((0, 2))
-        local = np.zeros(0)
-        pair_uv = np.zeros((0, 2))
-        pair_kind = np.zeros(0, np.int64)
-        n_pairs = 0
-    s_int = spacing * interior_factor
+    if not xs:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.vstack(xs), np.vstack(ns), np.concatenate(ka), np.concatenate(kb)
+
+
+def _interior_sites(ras: _KindRaster, X, local, s_int: float, s_max: float) -> np.ndarray:
+    """A triangular lattice at ``s_int``, kept only where no boundary sample is nearer than its spacing."""
+    from scipy.spatial import cKDTree
+
+    u0, u1, v0, v1 = ras.domain
     n_lat = max(1, int(round((u1 - u0) * (v1 - v0) / (s_int * s_int * np.sqrt(3.0) / 2.0))))
-    lat = lattice_sites(domain, n_lat)
+    lat = lattice_sites(ras.domain, n_lat)
     if len(X):
-        # interior sites only where no boundary sample is nearer than its own spacing
         d, j = cKDTree(X).query(lat, distance_upper_bound=s_max)
         near = np.isfinite(d)
         lat = lat[~near | (d > local[np.minimum(j, len(X) - 1)])]
-    li = np.clip(((lat[:, 0] - u0) / hu).astype(np.int64), 0, ni - 1)
-    lj = np.clip(((lat[:, 1] - v0) / hv).astype(np.int64), 0, nj - 1)
-    sites = np.vstack([pair_uv, lat])
-    kind = np.concatenate([pair_kind, lab[li, lj]]).astype(np.int8)
-    return RefinedSites(sites, kind, int(n_pairs), float(max(hu, hv)), spacing)
+    return lat
 
 
 def _chord_normals(X, N, A, B, s) -> np.ndarray:

@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--smoothing", type=_nonneg("--smoothing"), default=None,
                    help="fixed relative smoothing of the fit (default: chosen by GCV)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--workers", default="auto", metavar="N|auto|dask://HOST:PORT",
+                   help="where independent jobs run: 1 = this process only, N worker processes (default: one "
+                        "per CPU), or a Dask scheduler")
     s.add_argument("--force", action="store_true", help="replace a non-empty OUTDIR (after success)")
     s.add_argument("--no-report", action="store_true", help="skip report.html and plots/")
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -82,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="rebuild report.html and plots/ of an OUTDIR")
     r.add_argument("outdir")
     r.add_argument("--verbose", action="store_true")
+
+    c = sub.add_parser("check", help="check an OUTDIR against its format (tiling, areas, STEP, attributes)")
+    c.add_argument("outdir")
+    c.add_argument("--truth", metavar="TRUTH.npz", help="also compare the kinds with exact ones (freeseg workpiece --truth)")
+    c.add_argument("--no-geometry", action="store_true", help="skip reading the STEP files back")
+    c.add_argument("--verbose", action="store_true")
     return p
 
 
@@ -156,19 +165,25 @@ def _write_workpiece_step(wp, pitch_mm, path: Path) -> None:
 
 
 def _cmd_segment(a) -> int:
+    from .executor import open_executor, parse_workers
     from .export import check_outdir_target
     from .pipeline import segment
     from .progress import Progress
 
     check_outdir_target(a.output, force=a.force)  # fail before the work, not after it
+    workers = parse_workers(a.workers)
     prog = Progress(total=9, enabled=not a.quiet)
     try:
-        res = segment(a.cloud, clusters=a.clusters, boundary=a.boundary, scallop_mm=a.scallop_mm,
-                      tools=a.tools, machine=a.machine, toolpaths=not a.no_toolpaths,
-                      smoothing=a.smoothing, seed=a.seed, progress=prog)
-        res.export(a.output, force=a.force, solid=a.solid, report=not a.no_report, progress=prog)
+        with open_executor(workers) as ex:
+            res = segment(a.cloud, clusters=a.clusters, boundary=a.boundary, scallop_mm=a.scallop_mm,
+                          tools=a.tools, machine=a.machine, toolpaths=not a.no_toolpaths,
+                          smoothing=a.smoothing, seed=a.seed, progress=prog, executor=ex, solid=a.solid)
+            res.export(a.output, force=a.force, solid=a.solid, report=not a.no_report, progress=prog,
+                       executor=ex)
     finally:
         prog.close()
+    for notice in res.notices:
+        print(notice.line(), file=sys.stderr)
     if not a.quiet:
         c = res.cam.comparison if res.cam is not None else None
         msg = f"freeseg: {len(res.regions)} regions written to {a.output}"
@@ -186,16 +201,34 @@ def _cmd_report(a) -> int:
     return 0
 
 
+def _cmd_check(a) -> int:
+    from .check import check_outdir
+    from .errors import InputError
+
+    if a.truth and not Path(a.truth).is_file():
+        raise InputError(f"{a.truth}: no such truth file; write one with freeseg workpiece ... --truth")
+    rep = check_outdir(a.outdir, truth=a.truth, geometry=not a.no_geometry)
+    for line in rep.lines():
+        print(line)
+    if rep.figures:
+        print("figures: " + ", ".join(f"{k} {v:.6g}" for k, v in rep.figures.items()))
+    verdict = "passes" if rep.ok else "FAILS"
+    print(f"freeseg check: {a.outdir} {verdict}")
+    return 0 if rep.ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``freeseg`` console script."""
     from .errors import FreesegError
+    from .executor import WorkerCrashed
 
     parser = build_parser()
     a = parser.parse_args(argv)
     verbose = getattr(a, "verbose", False)
     try:
-        fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report}[a.command]
-        from .workers import sigterm_as_interrupt
+        fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report,
+              "check": _cmd_check}[a.command]
+        from .executor import sigterm_as_interrupt
 
         with sigterm_as_interrupt():  # for the whole command, like Ctrl-C: one line, exit 130
             return fn(a)
@@ -207,6 +240,14 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write("freeseg: interrupted; nothing was written\n")
         return 130
     except BrokenPipeError:
+        return 1
+    except WorkerCrashed as exc:
+        if verbose:
+            import traceback
+
+            traceback.print_exc()
+        sys.stderr.write(f"freeseg: internal error: {exc}; this is a fault of freeseg_cad or a library it uses, "
+                         "not of the input (rerun with --workers 1 --verbose for details)\n")
         return 1
     except Exception as exc:  # an internal failure: say so, trace only on request
         if verbose:

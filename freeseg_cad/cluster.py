@@ -494,8 +494,6 @@ def cluster_kinds(
     -------
     ClusterSites
     """
-    from scipy.spatial import cKDTree
-
     uv = np.asarray(uv, float)
     kinds = np.asarray(kinds).astype(np.int64)
     n = len(uv)
@@ -518,103 +516,92 @@ def cluster_kinds(
     point_patch, patch_kind, rshape, cell_mm = raster_patches(uv, kinds, domain, cells=cells)
     min_points = max(3, int(np.ceil(min_kind_share * n)))
 
+    opts = dict(clusters=clusters, seed=seed, max_samples=max_samples, sweep_samples=sweep_samples, m=m,
+                refit_tol=refit_tol)
     fits: dict[int, dict] = {}
     for k in range(len(KINDS)):
         idx = np.flatnonzero(kinds == k)
-        if len(idx) == 0:
-            continue
-        n_patches = int((patch_kind == k).sum())
-        info = dict(kind=KINDS[k], n_points=len(idx), n_patches=n_patches)
-        if len(idx) < min_points:
-            fits[k] = dict(info, n_samples=0, clusters=0)
-            continue
-        rng = np.random.default_rng([seed, k])
-        sample = _subsample(idx, max_samples, rng)
-        Xs = feats[sample]
-        tried: dict[int, float] = {}
-        if clusters == "auto":
-            sweep = _subsample(np.arange(len(sample)), sweep_samples, rng)
-            chosen, tried = choose_cluster_count(Xs[sweep], c_min=max(1, n_patches), m=m, seed=seed)
-            c = len(chosen.centres)
-            fit = (
-                fuzzy_cmeans(Xs, c, m=m, seed=seed, tol=refit_tol, init_centres=chosen.centres)
-                if c > 1
-                else None
-            )
-            fit = fit or fuzzy_cmeans(Xs, 1, m=m)
-        else:
-            c = min(int(clusters), len(sample))
-            fit = fuzzy_cmeans(Xs, c, m=m, seed=seed, tol=refit_tol)
-        fits[k] = dict(info, n_samples=len(sample), clusters=c, validity=tried, fit=fit, sample=sample)
-
+        if len(idx):
+            fits[k] = _fit_kind(feats[idx], idx, k, int((patch_kind == k).sum()), min_points, **opts)
     centres = {k: f["fit"].centres * scale + origin for k, f in fits.items() if "fit" in f}
     added: dict[int, list] = {k: [] for k in fits}
-
-    # every patch gets a site of its kind: add one at the deepest uncovered cell, a few rounds
     if cover_patches and len(patch_kind) and centres:
-        from scipy import ndimage
+        _cover_patches(uv, kinds, domain, centres, added, point_patch, patch_kind, rshape, cell_mm, seed)
+    return _collect(uv, kinds, fits, centres, added)
 
-        rng = np.random.default_rng([seed, 99])
-        check = _subsample(np.flatnonzero(point_patch >= 0), 50_000, rng)
-        for _round in range(3):
-            s_uv = np.vstack(
-                [np.vstack([centres[k], *added[k]]) if added[k] else centres[k] for k in centres]
-            )
-            s_kind = np.concatenate([np.full(len(centres[k]) + len(added[k]), k) for k in centres])
-            _, near = cKDTree(s_uv).query(uv[check])
-            ok = s_kind[near] == kinds[check]
-            new = 0
-            for p in range(len(patch_kind)):
-                sel = point_patch[check] == p
-                if not sel.any() or ok[sel].mean() >= 0.5 or patch_kind[p] not in centres:
-                    continue
-                # the deepest raster cell among the patch's badly served points
-                bad = check[sel][~ok[sel]]
-                cells = _raster_index(uv[bad], domain, rshape, cell_mm)
-                mask = np.zeros(rshape[0] * rshape[1], bool)
-                mask[cells] = True
-                depth = ndimage.distance_transform_edt(np.pad(mask.reshape(rshape), 1))[1:-1, 1:-1]
-                best = int(np.argmax(depth.ravel()))
-                in_best = bad[cells == best]
-                site = uv[in_best].mean(axis=0)
-                added[int(patch_kind[p])].append(site[None, :])
-                new += 1
-            if new == 0:
-                break
 
+def _fit_kind(Xk, idx, k: int, n_patches: int, min_points: int, *, clusters, seed, max_samples, sweep_samples, m,
+              refit_tol) -> dict:
+    """The FCM fit of one kind's points ``Xk`` (normalised features, indices ``idx``), as a dict."""
+    info = dict(kind=KINDS[k], n_points=len(idx), n_patches=n_patches)
+    if len(idx) < min_points:
+        return dict(info, n_samples=0, clusters=0)
+    rng = np.random.default_rng([seed, k])
+    pick = _subsample(np.arange(len(idx)), max_samples, rng)
+    sample, Xs = idx[pick], Xk[pick]
+    tried: dict[int, float] = {}
+    if clusters == "auto":
+        sweep = _subsample(np.arange(len(sample)), sweep_samples, rng)
+        chosen, tried = choose_cluster_count(Xs[sweep], c_min=max(1, n_patches), m=m, seed=seed)
+        c = len(chosen.centres)
+        fit = fuzzy_cmeans(Xs, c, m=m, seed=seed, tol=refit_tol, init_centres=chosen.centres) if c > 1 else None
+        fit = fit or fuzzy_cmeans(Xs, 1, m=m)
+    else:
+        c = min(int(clusters), len(sample))
+        fit = fuzzy_cmeans(Xs, c, m=m, seed=seed, tol=refit_tol)
+    return dict(info, n_samples=len(sample), clusters=c, validity=tried, fit=fit, sample=sample)
+
+
+def _cover_patches(uv, kinds, domain, centres, added, point_patch, patch_kind, rshape, cell_mm, seed) -> None:
+    """Give every patch a site of its kind: one at its deepest badly served cell, a few rounds (in place)."""
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng([seed, 99])
+    check = _subsample(np.flatnonzero(point_patch >= 0), 50_000, rng)
+    for _round in range(3):
+        s_uv = np.vstack([np.vstack([centres[k], *added[k]]) if added[k] else centres[k] for k in centres])
+        s_kind = np.concatenate([np.full(len(centres[k]) + len(added[k]), k) for k in centres])
+        _, near = cKDTree(s_uv).query(uv[check])
+        ok = s_kind[near] == kinds[check]
+        new = 0
+        for p in range(len(patch_kind)):
+            sel = point_patch[check] == p
+            if not sel.any() or ok[sel].mean() >= 0.5 or patch_kind[p] not in centres:
+                continue
+            bad = check[sel][~ok[sel]]
+            cells = _raster_index(uv[bad], domain, rshape, cell_mm)
+            mask = np.zeros(rshape[0] * rshape[1], bool)
+            mask[cells] = True
+            depth = ndimage.distance_transform_edt(np.pad(mask.reshape(rshape), 1))[1:-1, 1:-1]
+            best = int(np.argmax(depth.ravel()))
+            added[int(patch_kind[p])].append(uv[bad[cells == best]].mean(axis=0)[None, :])
+            new += 1
+        if new == 0:
+            break
+
+
+def _collect(uv, kinds, fits: dict, centres: dict, added: dict) -> ClusterSites:
+    """The sites of all kinds and the per-kind report."""
     report = []
     sites, site_kind, site_cluster = [], [], []
     for k, f in fits.items():
         fit = f.get("fit")
-        add = np.vstack(added[k]) if added.get(k) else np.zeros((0, 2))
-        report.append(
-            KindClusters(
-                kind=f["kind"],
-                n_points=f["n_points"],
-                n_samples=f["n_samples"],
-                n_patches=f["n_patches"],
-                clusters=f["clusters"],
-                validity=f.get("validity", {}),
-                iterations=fit.iterations if fit else 0,
-                converged=fit.converged if fit else True,
-                fpc=fit.fpc if fit else 1.0,
-                centres_uv=centres.get(k, np.zeros((0, 2))),
-                added_uv=add,
-                memberships=fit.memberships if fit else np.zeros((0, 0)),
-                sample_index=f.get("sample", np.zeros(0, np.int64)),
-            )
+        kc = KindClusters(
+            kind=f["kind"], n_points=f["n_points"], n_samples=f["n_samples"], n_patches=f["n_patches"],
+            clusters=f["clusters"], validity=f.get("validity", {}),
+            iterations=fit.iterations if fit else 0, converged=fit.converged if fit else True,
+            fpc=fit.fpc if fit else 1.0, centres_uv=centres.get(k, np.zeros((0, 2))),
+            added_uv=np.vstack(added[k]) if added.get(k) else np.zeros((0, 2)),
+            memberships=fit.memberships if fit else np.zeros((0, 0)),
+            sample_index=f.get("sample", np.zeros(0, np.int64)),
         )
-        kc = report[-1]
-        s = kc.sites_uv
-        sites.append(s)
-        site_kind.append(np.full(len(s), k, np.int8))
-        site_cluster.append(np.arange(len(s)))
-    if not sites or sum(len(s) for s in sites) == 0:
+        report.append(kc)
+        sites.append(kc.sites_uv)
+        site_kind.append(np.full(len(kc.sites_uv), k, np.int8))
+        site_cluster.append(np.arange(len(kc.sites_uv)))
+    if sum(len(s) for s in sites) == 0:
         # every kind too small to cluster: one site at the centroid, of the majority kind
         k = int(np.bincount(kinds, minlength=len(KINDS)).argmax())
-        return ClusterSites(
-            uv.mean(axis=0)[None, :], np.array([k], np.int8), np.zeros(1, np.int64), tuple(report)
-        )
-    return ClusterSites(
-        np.vstack(sites), np.concatenate(site_kind), np.concatenate(site_cluster), tuple(report)
-    )
+        return ClusterSites(uv.mean(axis=0)[None, :], np.array([k], np.int8), np.zeros(1, np.int64), tuple(report))
+    return ClusterSites(np.vstack(sites), np.concatenate(site_kind), np.concatenate(site_cluster), tuple(report))

@@ -39,7 +39,9 @@ class Locator:
         s = np.asarray(self.sites_uv, float)
         r = np.asarray(self.site_region)
         if s.ndim != 2 or s.shape[1] != 2 or r.shape != (len(s),) or len(s) == 0:
-            raise ValueError(f"sites_uv must be (m, 2) with m >= 1 and site_region (m,), got {s.shape}, {r.shape}")
+            raise ValueError(
+                f"sites_uv must be (m, 2) with m >= 1 and site_region (m,), got {s.shape}, {r.shape}"
+            )
         object.__setattr__(self, "sites_uv", s)
         object.__setattr__(self, "site_region", r.astype(np.int64))
 

@@ -1,4 +1,22 @@
-"""The whole job: cloud -> fit -> curvature -> kinds -> regions -> CAM plan, as one result."""
+"""The whole job, as a straight line of stages with typed results.
+
+::
+
+    read(path)                 -> PointCloud
+    fit(cloud)                 -> FitResult       surface, uv, report
+    classify(fit)              -> Kinds           K, H, k1, k2, kind per point
+    partition(fit, kinds)      -> Segmentation    uv polygons per region (no OpenCascade)
+    plan(fit, segmentation)    -> CamPlan         tools, feeds, step-overs, paths, comparison
+    build_faces(fit, seg)      -> TrimmedFaces    trimmed faces (OpenCascade), independent of plan
+    write(result, OUTDIR)                         manifest, STEP, points.csv, sheet, report (atomic)
+
+Each stage takes the previous results and options and returns a frozen dataclass; none calls back
+into another. :func:`segment` runs them in order with one executor (:mod:`freeseg_cad.executor`):
+when it is a pool, the STEP translation of the faces (which needs only the partition) is started
+in a worker as soon as the partition exists, beside the CAM planning, and picked up by
+:meth:`SegmentationResult.export`; inline, it runs when the files are written. Both give the same
+files.
+"""
 
 from __future__ import annotations
 
@@ -10,12 +28,43 @@ import numpy as np
 
 from .cloud import PointCloud, read_cloud
 from .constants import KINDS
-from .curvature import Curvature, classify, planar_curvature, surface_curvature
+from .curvature import Curvature, planar_curvature, surface_curvature
+from .curvature import classify as classify_curvature
 from .errors import InputError
 from .fit import FitOptions, FitResult, fit_surface
 from .progress import null_progress
 
-__all__ = ["SegmentationResult", "segment", "analyse"]
+__all__ = [
+    "Kinds",
+    "SegmentationResult",
+    "read",
+    "fit",
+    "classify",
+    "partition",
+    "plan",
+    "build_faces",
+    "segment",
+    "analyse",
+]
+
+
+@dataclass(frozen=True)
+class Kinds:
+    """The classification stage's result.
+
+    Attributes
+    ----------
+    curvature : Curvature
+        At every input point, on the fitted surface at its (u, v).
+    kinds : (n,) int8
+        0 convex (incl. planar), 1 concave, 2 saddle (:data:`freeseg_cad.constants.KINDS`).
+    planar_k : float
+        The planar curvature used, 1/mm.
+    """
+
+    curvature: Curvature
+    kinds: np.ndarray
+    planar_k: float
 
 
 @dataclass(frozen=True)
@@ -33,11 +82,14 @@ class SegmentationResult:
     planar_k : float
         The planar curvature used, 1/mm.
     segmentation : freeseg_cad.regions.Segmentation or None
-        None when only the analysis ran (:func:`analyse`).
+        None when only the analysis ran (:func:`analyse`). Its faces are built on first use of
+        :attr:`regions`.
     cam : freeseg_cad.cam.CamPlan or None
     options : dict
     timings_s : dict
         Seconds per stage.
+    notices : tuple of freeseg_cad.notices.Notice
+        The warnings of every stage (the manifest's ``warnings``).
     """
 
     cloud: PointCloud
@@ -49,6 +101,8 @@ class SegmentationResult:
     cam: object | None = None
     options: dict = field(default_factory=dict)
     timings_s: dict = field(default_factory=dict)
+    notices: tuple = ()
+    pending: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def surface(self):
@@ -57,75 +111,143 @@ class SegmentationResult:
 
     @property
     def regions(self) -> tuple:
-        """The regions (each with ``.id``, ``.kind``, ``.face`` a trimmed ``cadquery.Face``, ...)."""
-        return () if self.segmentation is None else self.segmentation.regions
+        """The regions (each with ``.id``, ``.kind``, ``.face`` a trimmed ``cadquery.Face``, ...);
+        their faces are built on first use."""
+        seg = self.faced_segmentation()
+        return () if seg is None else seg.regions
+
+    def faced_segmentation(self):
+        """The segmentation with its trimmed faces (built once, here, on first use)."""
+        seg = self.segmentation
+        if seg is None or seg.has_faces:
+            return seg
+        cache = self.pending.get("faced")
+        if cache is None:
+            cache = seg.with_faces(build_faces(self.fit, seg))
+            self.pending["faced"] = cache
+        return cache
 
     @property
     def kind_names(self) -> np.ndarray:
         return np.asarray(KINDS, dtype=object)[self.kinds]
 
-    def export(self, outdir: str | Path, *, force: bool = False, solid: bool = False, report: bool = True,
-               progress=None) -> Path:
-        """Write the OUTDIR of DESIGN.md (atomically; see :func:`freeseg_cad.export.write_outdir`)."""
+    def export(
+        self,
+        outdir: str | Path,
+        *,
+        force: bool = False,
+        solid: bool = False,
+        report: bool = True,
+        progress=None,
+        executor=None,
+    ) -> Path:
+        """Write the OUTDIR of docs/format.md (atomically; see :func:`freeseg_cad.export.write_outdir`)."""
         from .export import write_outdir
 
-        return write_outdir(self, outdir, force=force, solid=solid, report=report, progress=progress)
+        return write_outdir(
+            self, outdir, force=force, solid=solid, report=report, progress=progress, executor=executor
+        )
 
 
-def _as_cloud(cloud) -> PointCloud:
-    if isinstance(cloud, PointCloud):
-        return cloud
-    if isinstance(cloud, (str, Path)):
-        return read_cloud(cloud)
-    return PointCloud.from_array(cloud)
+# -- the stages -----------------------------------------------------------------------------------
 
 
-def analyse(cloud, *, smoothing: float | None = None, progress=None) -> SegmentationResult:
-    """Read (if a path), fit, and classify: the first half of :func:`segment`.
+def read(source) -> PointCloud:
+    """A :class:`PointCloud` from a path, an (n, 3) array or a PointCloud (returned as it is)."""
+    if isinstance(source, PointCloud):
+        return source
+    if isinstance(source, (str, Path)):
+        return read_cloud(source)
+    return PointCloud.from_array(source)
 
-    Parameters
-    ----------
-    cloud : PointCloud, path or (n, 3) array
-    smoothing : float, optional
-        Fixed relative smoothing (see :class:`~freeseg_cad.fit.FitOptions`); default GCV.
-    """
-    progress = progress or null_progress
-    t = {}
-    t0 = time.perf_counter()
-    c = _as_cloud(cloud)
-    t["read"] = time.perf_counter() - t0
-    progress(f"read {c.n} points")
-    t0 = time.perf_counter()
-    fit = fit_surface(c.points, FitOptions(smoothing=smoothing))
-    t["fit"] = time.perf_counter() - t0
-    progress(f"fitted a {fit.surface.n_poles[0]} x {fit.surface.n_poles[1]}-pole B-spline "
-             f"(max deviation {fit.max_deviation_mm * 1e3:.1f} µm, rms {fit.rms_deviation_mm * 1e3:.2f} µm)")
-    t0 = time.perf_counter()
-    curv = _curvature_at_points(fit)
-    u0, u1, v0, v1 = fit.surface.domain
+
+def fit(cloud: PointCloud, *, smoothing: float | None = None, progress=None) -> FitResult:
+    """The fitted B-spline surface of a cloud (:func:`freeseg_cad.fit.fit_surface`)."""
+    return fit_surface(cloud.points, FitOptions(smoothing=smoothing))
+
+
+def classify(fit_result: FitResult) -> Kinds:
+    """Curvature at every point and the paper's kinds, with the part's planar tolerance."""
+    curv = _curvature_at_points(fit_result)
+    u0, u1, v0, v1 = fit_result.surface.domain
     pk = planar_curvature(float(np.hypot(u1 - u0, v1 - v0)))
-    kinds = classify(curv, planar_k=pk)
-    t["curvature"] = time.perf_counter() - t0
-    progress("curvature and kinds: " + ", ".join(f"{np.mean(kinds == i):.0%} {k}" for i, k in enumerate(KINDS)))
-    return SegmentationResult(c, fit, curv, kinds, pk, options={"smoothing": smoothing}, timings_s=t)
+    return Kinds(curv, classify_curvature(curv, planar_k=pk), pk)
 
 
-def _curvature_at_points(fit: FitResult) -> Curvature:
-    """Curvature at each point; on a grid through the separable evaluation (~10x faster)."""
+def partition(
+    fit_result: FitResult,
+    kinds: Kinds,
+    *,
+    clusters="auto",
+    boundary: str = "refined",
+    seed: int = 0,
+    progress=None,
+):
+    """The regions in uv (:func:`freeseg_cad.regions.partition_surface`): no faces, no OpenCascade."""
+    from .regions import partition_surface
+
+    return partition_surface(
+        fit_result.surface,
+        fit_result.uv,
+        kinds.kinds,
+        kinds.curvature.k1,
+        clusters=clusters,
+        boundary=boundary,
+        seed=seed,
+        progress=_stage_reporter(progress),
+    )
+
+
+def plan(
+    fit_result: FitResult,
+    segmentation,
+    *,
+    tools=None,
+    machine=None,
+    scallop_mm: float = 0.05,
+    toolpaths: bool = True,
+    executor=None,
+    progress=None,
+):
+    """The CAM plan of the regions (:func:`freeseg_cad.cam.plan_cam`): it needs the partition only."""
+    from .cam import plan_cam
+
+    return plan_cam(
+        fit_result.surface,
+        segmentation.regions,
+        segmentation.locator,
+        tools=tools,
+        machine=machine,
+        scallop_mm=scallop_mm,
+        toolpaths=toolpaths,
+        progress=progress,
+    )
+
+
+def build_faces(fit_result: FitResult, segmentation):
+    """The trimmed faces of the regions (:func:`freeseg_cad.regions.build_faces`, OpenCascade)."""
+    from .regions import build_faces as faces_of
+
+    return faces_of(fit_result.surface, segmentation)
+
+
+def _curvature_at_points(fit_result: FitResult) -> Curvature:
+    """Curvature at each point; on a grid through the separable evaluation."""
     from .curvature import curvature_from_derivatives
 
-    grid = fit.grid  # detected once, by the fit
+    grid = fit_result.grid  # detected once, by the fit
     if grid is not None:
-        d = fit.surface.grid_derivatives(grid.x, grid.y, 2)
+        d = fit_result.surface.grid_derivatives(grid.x, grid.y, 2)
         if len(grid.x) * len(grid.y) <= 1.5 * len(grid.ix):  # (nearly) full: on the grid, then gather
             return curvature_from_derivatives(d).take(grid.ix * len(grid.y) + grid.iy)
         sel = {k: v[grid.ix, grid.iy] for k, v in d.items() if k != "S"}
         return curvature_from_derivatives(sel)
-    return surface_curvature(fit.surface, fit.uv[:, 0], fit.uv[:, 1])
+    return surface_curvature(fit_result.surface, fit_result.uv[:, 0], fit_result.uv[:, 1])
 
 
 def _stage_reporter(progress):
-    """Adapt ``progress(message)`` to the stages' ``progress(stage, fraction)``: one line a stage."""
+    """Adapt ``progress(message)`` to one line per stage."""
+    progress = progress or null_progress
     seen = set()
 
     def report(stage: str, fraction: float | None = None) -> None:
@@ -134,6 +256,57 @@ def _stage_reporter(progress):
             progress(stage)
 
     return report
+
+
+# -- the whole job --------------------------------------------------------------------------------
+
+
+def analyse(cloud, *, smoothing: float | None = None, progress=None) -> SegmentationResult:
+    """Read (if a path), fit, and classify: the first stages of :func:`segment`.
+
+    Parameters
+    ----------
+    cloud : PointCloud, path or (n, 3) array
+    smoothing : float, optional
+        Fixed relative smoothing (see :class:`~freeseg_cad.fit.FitOptions`); default GCV.
+    """
+    progress = progress or null_progress
+    t: dict[str, float] = {}
+    t0 = time.perf_counter()
+    c = read(cloud)
+    t["read"] = time.perf_counter() - t0
+    progress(f"read {c.n} points")
+    t0 = time.perf_counter()
+    f = fit(c, smoothing=smoothing)
+    t["fit"] = time.perf_counter() - t0
+    progress(
+        f"fitted a {f.surface.n_poles[0]} x {f.surface.n_poles[1]}-pole B-spline "
+        f"(max deviation {f.max_deviation_mm * 1e3:.1f} µm, rms {f.rms_deviation_mm * 1e3:.2f} µm)"
+    )
+    t0 = time.perf_counter()
+    k = classify(f)
+    t["curvature"] = time.perf_counter() - t0
+    progress(
+        "curvature and kinds: " + ", ".join(f"{np.mean(k.kinds == i):.0%} {n}" for i, n in enumerate(KINDS))
+    )
+    return SegmentationResult(
+        c, f, k.curvature, k.kinds, k.planar_k, options={"smoothing": smoothing}, timings_s=t
+    )
+
+
+def _check_options(boundary, clusters, scallop_mm):
+    if boundary not in ("refined", "paper"):
+        raise InputError(f"--boundary {boundary!r}: choose 'refined' or 'paper'")
+    if clusters != "auto":
+        try:
+            clusters = int(clusters)
+        except (TypeError, ValueError):
+            raise InputError(f"--clusters {clusters!r}: give 'auto' or a whole number >= 1") from None
+        if clusters < 1 or clusters > 200:
+            raise InputError(f"--clusters {clusters}: give 'auto' or 1 to 200")
+    if not (np.isfinite(scallop_mm) and 0.0005 <= scallop_mm <= 5.0):
+        raise InputError(f"--scallop-mm {scallop_mm}: give a scallop height from 0.0005 to 5 mm")
+    return clusters
 
 
 def segment(
@@ -148,6 +321,8 @@ def segment(
     smoothing: float | None = None,
     seed: int = 0,
     progress=None,
+    executor=None,
+    solid: bool = False,
 ) -> SegmentationResult:
     """Segment a measured free-form surface into machining regions (the paper's method).
 
@@ -168,83 +343,68 @@ def segment(
         Compute finishing tool paths and the whole-vs-segmented comparison.
     seed : int
         Seed of the clustering (results are deterministic for a seed).
+    executor : concurrent.futures.Executor, optional
+        Where independent jobs run (:func:`freeseg_cad.executor.open_executor`); default inline.
+    solid : bool
+        With a pool executor, the STEP job started early includes the workpiece block (as
+        ``export(solid=True)`` will ask).
 
     Returns
     -------
     SegmentationResult
     """
-    progress = progress or null_progress
-    if boundary not in ("refined", "paper"):
-        raise InputError(f"--boundary {boundary!r}: choose 'refined' or 'paper'")
-    if clusters != "auto":
-        try:
-            clusters = int(clusters)
-        except (TypeError, ValueError):
-            raise InputError(f"--clusters {clusters!r}: give 'auto' or a whole number >= 1") from None
-        if clusters < 1 or clusters > 200:
-            raise InputError(f"--clusters {clusters}: give 'auto' or 1 to 200")
-    if not (np.isfinite(scallop_mm) and 0.0005 <= scallop_mm <= 5.0):
-        raise InputError(f"--scallop-mm {scallop_mm}: give a scallop height from 0.0005 to 5 mm")
-    t_read = time.perf_counter()
-    cloud = _as_cloud(cloud)  # a bad cloud is reported before anything else is loaded
-    t_read = time.perf_counter() - t_read
     from .cam import load_machine, load_tools
+    from .executor import InlineExecutor
 
+    progress = progress or null_progress
+    clusters = _check_options(boundary, clusters, scallop_mm)
+    t_read = time.perf_counter()
+    cloud = read(cloud)  # a bad cloud is reported before anything else is loaded
+    t_read = time.perf_counter() - t_read
     tool_lib = load_tools(tools) if not hasattr(tools, "tools") else tools
     mach = load_machine(machine) if not hasattr(machine, "max_spindle_rpm") else machine
     res = analyse(cloud, smoothing=smoothing, progress=progress)
-    t = dict(res.timings_s)
-    t["read"] = t_read
+    t = dict(res.timings_s, read=t_read)
+    ex = executor or InlineExecutor()
     t0 = time.perf_counter()
-    from .cam import plan_cam
-    from .regions import segment_surface
-    from .workers import Forked, can_fork
+    seg = partition(
+        res.fit,
+        Kinds(res.curvature, res.kinds, res.planar_k),
+        clusters=clusters,
+        boundary=boundary,
+        seed=seed,
+        progress=progress,
+    )
+    t["segment"] = time.perf_counter() - t0
+    progress(f"{len(seg.regions)} regions ({boundary} boundaries)")
+    pending = {}
+    if not isinstance(ex, InlineExecutor):  # the faces' STEP translation beside the CAM plan
+        from .export import submit_step_texts
 
-    def plan_for(regions, locate, say):
-        return plan_cam(res.fit.surface, regions, locate, tools=tool_lib, machine=mach,
-                        scallop_mm=scallop_mm, toolpaths=toolpaths, progress=say)
-
-    cam_job = None
-
-    def start_cam(summaries, locate) -> None:
-        # the CAM plan needs no faces: a forked child plans (and makes the tool paths) while this
-        # process trims; its progress lines are replayed here in order afterwards
-        nonlocal cam_job
-        if not can_fork():
-            return
-
-        def child():
-            said: list[str] = []
-            t1 = time.perf_counter()
-            plan = plan_for(summaries, locate, said.append)
-            return plan, said, time.perf_counter() - t1
-
-        cam_job = Forked(child, what="the CAM planner")
-        cam_job.start()
-
-    try:
-        seg = segment_surface(
-            res.fit.surface, res.fit.uv, res.kinds, res.curvature.k1,
-            clusters=clusters, boundary=boundary, seed=seed, progress=_stage_reporter(progress),
-            before_trim=start_cam,
-        )
-        t["segment"] = time.perf_counter() - t0
-        progress(f"{len(seg.regions)} regions ({boundary} boundaries)")
-        t0 = time.perf_counter()
-        if cam_job is not None:
-            plan, said, t_plan = cam_job.result()
-            for line in said:
-                progress(line)
-            # the stage's own time, and what was left of it once the trimming was done
-            t["cam"] = time.perf_counter() - t0
-            t["cam_in_parallel"] = t_plan
-        else:
-            plan = plan_for(seg.regions, seg.locate, progress)
-            t["cam"] = time.perf_counter() - t0
-    finally:
-        if cam_job is not None:
-            cam_job.kill()
-    opts = {"clusters": clusters, "boundary": boundary, "scallop_mm": scallop_mm, "toolpaths": toolpaths,
-            "smoothing": smoothing, "seed": seed,
-            "tools": str(getattr(tool_lib, "source", tools)), "machine": str(getattr(mach, "source", machine))}
-    return SegmentationResult(res.cloud, res.fit, res.curvature, res.kinds, res.planar_k, seg, plan, opts, t)
+        pending["step"] = (solid, submit_step_texts(ex, res.fit.surface, seg, solid=solid))
+    t0 = time.perf_counter()
+    cam = plan(
+        res.fit,
+        seg,
+        tools=tool_lib,
+        machine=mach,
+        scallop_mm=scallop_mm,
+        toolpaths=toolpaths,
+        executor=ex,
+        progress=progress,
+    )
+    t["cam"] = time.perf_counter() - t0
+    opts = {
+        "clusters": clusters,
+        "boundary": boundary,
+        "scallop_mm": scallop_mm,
+        "toolpaths": toolpaths,
+        "smoothing": smoothing,
+        "seed": seed,
+        "tools": str(getattr(tool_lib, "source", tools)),
+        "machine": str(getattr(mach, "source", machine)),
+    }
+    notices = tuple(getattr(cam, "notices", ()))
+    return SegmentationResult(
+        res.cloud, res.fit, res.curvature, res.kinds, res.planar_k, seg, cam, opts, t, notices, pending
+    )

@@ -1,8 +1,10 @@
-"""The segmentation stage: clusters -> Voronoi boundaries -> trimmed sub-faces (paper, section 5).
+"""The partition stage: clusters -> Voronoi boundaries -> regions in uv (paper, section 5).
 
-:func:`segment_surface` glues :mod:`freeseg_cad.cluster` (fuzzy c-means per kind),
-:mod:`freeseg_cad.boundary` (the partition of the parameter domain) and
-:mod:`freeseg_cad.occ.trim` (one trimmed face per region on the fitted surface).
+:func:`partition_surface` glues :mod:`freeseg_cad.cluster` (fuzzy c-means per kind) and
+:mod:`freeseg_cad.boundary` (the partition of the parameter domain): uv polygons per region, their
+areas and what their points say, with no OpenCascade. :func:`build_faces` is the next, independent
+stage: one trimmed face per region on the fitted surface (:mod:`freeseg_cad.occ.trim`);
+:func:`segment_surface` is the two in one call.
 
 Boundary modes
 --------------
@@ -36,18 +38,18 @@ for any (u, v).
 Areas
 -----
 By Green's theorem over the straight boundary edges (:mod:`freeseg_cad.areas`), not OpenCascade's
-``BRepGProp`` (8.5 s for the ~1400 edges of a refined segmentation of ``paper``).
+``BRepGProp`` (far slower for the thousand-odd edges of a refined segmentation).
 
 Timings
 -------
 ``Segmentation.timings_s`` has ``cluster``, ``sites``, ``locate`` (Voronoi diagram and the
-nearest site of every point), ``boundary`` (regions and their loops), ``trim`` (OpenCascade
-faces, including importing OpenCascade the first time, ~1 s) and ``areas``.
-``benchmarks/bench_segmentation.py`` prints them at 1e4-1e6 points.
+nearest site of every point), ``boundary`` (regions and their loops) and ``areas``;
+``benchmarks/bench_segmentation.py`` prints them (docs/benchmarks.md).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from collections.abc import Callable
@@ -57,11 +59,15 @@ import numpy as np
 
 from .areas import partition_areas, surface_area
 from .boundary import Partition, partition, refined_sites, region_components, voronoi_graph
-from .cluster import ClusterSites, cluster_kinds
+from .cluster import cluster_kinds
 from .constants import KINDS
+from .locate import Locator
 from .surface import BSplineSurface
 
-__all__ = ["Region", "RegionSummary", "Segmentation", "segment_surface", "partition_areas", "surface_area"]
+__all__ = [
+    "Region", "Segmentation", "partition_surface", "build_faces", "segment_surface", "partition_areas",
+    "surface_area",
+]
 
 BOUNDARY_MODES = ("refined", "paper")
 
@@ -74,7 +80,7 @@ FLAT_K = 1e-9
 GENTLE_RADIUS_FACTOR = 0.25
 
 #: Refined mode: the clustering is reported but does not shape the regions, so it runs on at most
-#: this many points per kind (at 1e6 points, 0.3 s instead of ~1 s for 20000).
+#: this many points per kind.
 REPORT_SAMPLES = 4000
 
 
@@ -89,10 +95,6 @@ class Region:
         v, then u.
     kind : str
         ``"convex"`` (incl. planar), ``"concave"`` or ``"saddle"``.
-    shape : TopoDS_Face
-        The trimmed face, on the fitted ``Geom_BSplineSurface`` restricted (exactly) to the
-        region's uv box; neighbours share their edges. :attr:`face` is the same as a
-        ``cadquery.Face``.
     area_mm2 : float
         Surface area of the face.
     points : int
@@ -108,24 +110,30 @@ class Region:
         Indices into :attr:`Segmentation.sites_uv` of the sites whose cells form the region.
     centroid_uv : (2,) float
         Area centroid in the parameter domain, mm.
+    shape : TopoDS_Face or None
+        The trimmed face, on the fitted ``Geom_BSplineSurface`` restricted (exactly) to the
+        region's uv box; neighbours share their edges. None until the faces are built
+        (:func:`build_faces`). :attr:`face` is the same as a ``cadquery.Face``.
     """
 
     id: str
     kind: str
-    shape: object
     area_mm2: float
     points: int
     purity: float
     min_radius_of_curvature_mm: float | None
     site_indices: np.ndarray
     centroid_uv: np.ndarray
+    shape: object | None = None
 
     @functools.cached_property
     def face(self):
         """The trimmed face as a ``cadquery.Face`` (cadquery is imported on first use)."""
-        import cadquery as cq
+        if self.shape is None:
+            raise ValueError(f"region {self.id} has no face yet: build the faces (build_faces)")
+        from .occ import cq_face
 
-        return cq.Face(self.shape)
+        return cq_face(self.shape)
 
     @property
     def kind_code(self) -> int:
@@ -134,7 +142,7 @@ class Region:
 
 @dataclass(frozen=True, eq=False)
 class Segmentation:
-    """The result of :func:`segment_surface`.
+    """The result of :func:`partition_surface` (and, with its faces, of :func:`segment_surface`).
 
     Attributes
     ----------
@@ -161,9 +169,8 @@ class Segmentation:
     cluster_site_kind : (c,) int8
     boundary_mode : str
         ``"refined"`` or ``"paper"``.
-    parent_shape : TopoDS_Face
-        The whole untrimmed surface (:attr:`parent_face`: the same as a ``cadquery.Face``).
     parent_area_mm2 : float
+        Surface area of all regions together (the part), mm².
     partition : freeseg_cad.boundary.Partition
         Vertices, edges and loops of the regions in uv.
     purity : float
@@ -171,7 +178,10 @@ class Segmentation:
     merged_regions : int
         Tiny regions merged into a neighbour (refined mode).
     timings_s : dict
-        Seconds per stage: ``cluster``, ``sites``, ``boundary``, ``locate``, ``trim``, ``areas``.
+        Seconds per stage: ``cluster``, ``sites``, ``boundary``, ``locate``, ``areas``.
+    parent_shape : TopoDS_Face or None
+        The parent face the regions tile (:attr:`parent_face`: the same as a ``cadquery.Face``);
+        None until the faces are built.
     """
 
     regions: tuple
@@ -184,20 +194,38 @@ class Segmentation:
     cluster_sites_uv: np.ndarray
     cluster_site_kind: np.ndarray
     boundary_mode: str
-    parent_shape: object
     parent_area_mm2: float
     partition: Partition
     purity: float
     merged_regions: int
     timings_s: dict = field(default_factory=dict)
-    _tree: object = field(default=None, repr=False)
+    parent_shape: object | None = None
 
     @functools.cached_property
     def parent_face(self):
-        """The whole untrimmed surface as a ``cadquery.Face``."""
-        import cadquery as cq
+        """The parent face as a ``cadquery.Face``."""
+        if self.parent_shape is None:
+            raise ValueError("the faces are not built yet: build_faces(surface, segmentation)")
+        from .occ import cq_face
 
-        return cq.Face(self.parent_shape)
+        return cq_face(self.parent_shape)
+
+    @functools.cached_property
+    def locator(self) -> Locator:
+        """The picklable :class:`~freeseg_cad.locate.Locator` of the regions (what :meth:`locate` uses)."""
+        return Locator(self.sites_uv, self.site_region)
+
+    @property
+    def has_faces(self) -> bool:
+        return self.parent_shape is not None
+
+    def with_faces(self, faces) -> Segmentation:
+        """The same segmentation with its trimmed faces (a :class:`freeseg_cad.occ.trim.TrimmedFaces`)."""
+        if len(faces.shapes) != len(self.regions):
+            raise ValueError(f"{len(faces.shapes)} faces for {len(self.regions)} regions")
+        pairs = zip(self.regions, faces.shapes, strict=True)
+        regions = tuple(dataclasses.replace(r, shape=f) for r, f in pairs)
+        return dataclasses.replace(self, regions=regions, parent_shape=faces.parent_shape)
 
     @property
     def cells(self) -> tuple:
@@ -225,31 +253,7 @@ class Segmentation:
         -------
         (k,) int
         """
-        tree = self._tree
-        if tree is None:
-            from scipy.spatial import cKDTree
-
-            tree = cKDTree(self.sites_uv)
-        return _nearest_region(tree, self.site_region, xy)
-
-
-def _nearest_region(tree, site_region: np.ndarray, xy) -> np.ndarray:
-    """Region of the nearest site of each (u, v) point (the Voronoi property), (k,) int."""
-    _, near = tree.query(np.asarray(xy, float).reshape(-1, 2), workers=-1)
-    return site_region[near]
-
-
-@dataclass(frozen=True)
-class RegionSummary:
-    """A region before its face exists (what :func:`segment_surface` hands ``before_trim``; enough
-    for the CAM planner, :class:`freeseg_cad.cam.RegionLike`). Fields as :class:`Region`'s."""
-
-    id: str
-    kind: str
-    area_mm2: float
-    points: int
-    purity: float
-    min_radius_of_curvature_mm: float | None
+        return self.locator(xy)
 
 
 # -- the stage ------------------------------------------------------------------------------------
@@ -394,7 +398,94 @@ def _absorb_small(
         kind = {i: int(kinds_now[i]) for i in range(ncomp)}
 
 
-def segment_surface(
+@dataclass(frozen=True)
+class _Layout:
+    """The regions of a partition in their stable order (kind, then centroid v, then u)."""
+
+    part: Partition
+    site_region: np.ndarray  # (m,) region of every distinct site
+    region_kind: np.ndarray  # (r,) kind code
+    centroids: np.ndarray  # (r, 2) uv
+
+
+def _sites_for(uv, kinds, domain, cs, *, boundary: str, spacing_mm: float | None):
+    """The Voronoi sites and their kinds: the cluster centres (paper) or the refined sites."""
+    if boundary == "paper":
+        return cs.sites_uv, cs.site_kind
+    u0, u1, v0, v1 = domain
+    size = max(u1 - u0, v1 - v0)
+    raster = max(1.5 * np.sqrt((u1 - u0) * (v1 - v0) / len(uv)), size / 1000.0)
+    spacing = spacing_mm if spacing_mm is not None else max(size / 100.0, 2.0 * raster)
+    rs = refined_sites(uv, kinds, domain, spacing_mm=spacing, raster_mm=raster)
+    return rs.sites_uv, rs.site_kind
+
+
+def _components(graph, skind, point_site, kinds, k1, domain, *, boundary: str, opts: dict):
+    """Cells -> regions: one per cell (paper), or same-kind components with small ones absorbed."""
+    if boundary == "paper":
+        return np.arange(graph.n_sites), skind.copy(), 0
+    u0, u1, v0, v1 = domain
+    area = (u1 - u0) * (v1 - v0)
+    comp = region_components(graph.n_sites, graph.adjacency(), skind)
+    comp_kind = np.zeros(comp.max() + 1, np.int64)
+    comp_kind[comp] = skind
+    return _absorb_small(
+        graph,
+        comp,
+        comp_kind,
+        point_site,
+        kinds,
+        np.where(k1 > FLAT_K, k1, 0.0),
+        min_points=opts["min_region_points"],
+        min_area=opts["min_region_share"] * area,
+        harmless_area=opts["harmless_share"] * area,
+        gentle_k=1.0 / (GENTLE_RADIUS_FACTOR * max(u1 - u0, v1 - v0)),
+    )
+
+
+def _ordered(graph, comp, comp_kind) -> _Layout:
+    """The partition of the labelled cells with its regions renumbered in the stable order."""
+    part0 = partition(graph, comp)
+    cen = part0.centroids()
+    order = np.lexsort((np.round(cen[:, 0], 9), np.round(cen[:, 1], 9), comp_kind))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    part = Partition(
+        domain=part0.domain,
+        vertices=part0.vertices,
+        edges=part0.edges,
+        edge_regions=np.where(part0.edge_regions >= 0, rank[np.maximum(part0.edge_regions, 0)], -1),
+        loops=tuple(part0.loops[i] for i in order),
+    )
+    return _Layout(part, rank[comp], comp_kind[order], cen[order])
+
+
+def _regions_of(lay: _Layout, areas, point_region, kinds, k1) -> tuple[tuple, np.ndarray]:
+    """The :class:`Region` records (without faces) and the count of points of their own kind."""
+    n_reg = lay.part.n_regions
+    counts = np.bincount(point_region, minlength=n_reg)
+    good = np.bincount(point_region, (kinds == lay.region_kind[point_region]).astype(float), minlength=n_reg)
+    kmax = np.zeros(n_reg)
+    np.maximum.at(kmax, point_region, np.where(k1 > FLAT_K, k1, 0.0))
+    width = max(2, len(str(n_reg)))
+    site_ids = np.arange(len(lay.site_region))
+    regions = tuple(
+        Region(
+            id=f"R{r + 1:0{width}d}",
+            kind=KINDS[int(lay.region_kind[r])],
+            area_mm2=float(areas[r]),
+            points=int(counts[r]),
+            purity=float(good[r] / counts[r]) if counts[r] else 1.0,
+            min_radius_of_curvature_mm=float(1.0 / kmax[r]) if kmax[r] > 0 else None,
+            site_indices=site_ids[lay.site_region == r],
+            centroid_uv=lay.centroids[r],
+        )
+        for r in range(n_reg)
+    )
+    return regions, good
+
+
+def partition_surface(
     surface: BSplineSurface,
     uv,
     kinds,
@@ -409,15 +500,13 @@ def segment_surface(
     min_region_points: int = 10,
     min_region_share: float = 5e-4,
     harmless_share: float = 0.01,
-    check_faces: bool | str = True,
-    before_trim: Callable[[tuple, Callable], None] | None = None,
 ) -> Segmentation:
-    """Segment the fitted surface into regions of one kind each, as trimmed faces.
+    """Partition the fitted surface's domain into regions of one kind each (no faces yet).
 
     Parameters
     ----------
     surface : BSplineSurface
-        The fitted graph surface (u = x, v = y, mm).
+        The fitted graph surface (u = x, v = y, mm); only its domain and areas are used.
     uv : (n, 2) float
         Parameters of the input points, inside ``surface.domain``.
     kinds : (n,) int
@@ -434,194 +523,126 @@ def segment_surface(
         Most points clustered per kind (refined mode: at most :data:`REPORT_SAMPLES`, since its
         clusters are only reported).
     progress : callable, optional
-        ``progress(message)`` at the start of each stage (the project's protocol,
-        :mod:`freeseg_cad.progress`).
+        ``progress(message)`` at the start of each stage (:mod:`freeseg_cad.progress`).
     spacing_mm : float, optional
         Refined mode: spacing of the boundary samples (default: the longer domain side / 100, at
         least twice the raster cell, which is ~1.5 point spacings).
     min_region_points, min_region_share : int, float
-        Refined mode: regions with fewer points (10) or a smaller share of the domain's (u, v) area
-        (5e-4: 5 mm² of a 100 mm part, a sixth of the ``paper`` workpiece's sharpest pit) are
-        merged into a neighbour.
+        Refined mode: regions with fewer points or a smaller share of the domain's (u, v) area
+        (5e-4: 5 mm² of a 100 mm part) are merged into a neighbour.
     harmless_share : float
         Refined mode: gently curved (minimum concave radius at least
         :data:`GENTLE_RADIUS_FACTOR` times the longer domain side, or none), impure (purity under
         0.9) regions under this share of the domain's (u, v) area are merged into a neighbour whose
-        minimum concave radius shrinks by 20 % at most (see :func:`_absorb_small`): such a merge
-        asks no (much) smaller tool of anyone. 0 turns it off.
-    check_faces : bool or "full"
-        Check every trimmed face, raising :class:`TrimError` for an invalid one: ``True`` the
-        analyzer's wire and face checks plus every edge's curve check, ``"full"``
-        ``BRepCheck_Analyzer`` itself (~1 s more at 1e6 points; see
-        :func:`freeseg_cad.occ.trim.build_trimmed_faces`). Off only where the faces are checked
-        later anyway (``check_outdir.py invariants`` runs the full analyzer).
-    before_trim : callable, optional
-        ``before_trim(summaries, locate)``, called once the regions are known and before their
-        faces are built: ``summaries`` a tuple of :class:`RegionSummary` (ids, kinds, areas,
-        minimum radii), ``locate(xy)`` the region index of (k, 2) points. Lets the caller start
-        work that needs no faces (the CAM plan) beside the trimming.
+        minimum concave radius shrinks by 20 % at most (see :func:`_absorb_small`). 0 turns it off.
 
     Returns
     -------
     Segmentation
+        Without faces (``parent_shape`` None); :func:`build_faces` adds them.
 
     Raises
     ------
     InputError
         No points.
-    TrimError
-        OpenCascade could not build valid faces.
     ValueError
         Bad shapes, codes, options, or points outside the domain.
     """
-    from scipy.spatial import cKDTree
-
-    from .occ.trim import build_trimmed_faces
-
     if boundary not in BOUNDARY_MODES:
         raise ValueError(f"boundary must be one of {BOUNDARY_MODES}, got {boundary!r}")
     if spacing_mm is not None and not (np.isfinite(spacing_mm) and spacing_mm > 0):
         raise ValueError(f"spacing_mm must be a positive length, got {spacing_mm!r}")
     uv, kinds, k1 = _check_inputs(surface, uv, kinds, k1)
-    n = len(uv)
     domain = surface.domain
-    u0, u1, v0, v1 = domain
-    size = max(u1 - u0, v1 - v0)
     timings: dict[str, float] = {}
     say = progress or (lambda message: None)
+    paper = boundary == "paper"
 
     t = time.perf_counter()
     say("segmentation: fuzzy c-means per kind")
-    paper = boundary == "paper"
-    cs: ClusterSites = cluster_kinds(
-        uv,
-        kinds,
-        domain,
-        clusters=clusters,
-        seed=seed,
-        max_samples=max_samples if paper else min(max_samples, REPORT_SAMPLES),
-        cover_patches=paper,
-    )
+    cs = cluster_kinds(uv, kinds, domain, clusters=clusters, seed=seed, cover_patches=paper,
+                       max_samples=max_samples if paper else min(max_samples, REPORT_SAMPLES))
     timings["cluster"] = time.perf_counter() - t
 
     t = time.perf_counter()
     say(f"segmentation: {boundary} Voronoi boundaries")
-    if boundary == "paper":
-        sites, site_kind_in = cs.sites_uv, cs.site_kind
-    else:
-        raster = max(1.5 * np.sqrt((u1 - u0) * (v1 - v0) / n), size / 1000.0)
-        spacing = spacing_mm if spacing_mm is not None else max(size / 100.0, 2.0 * raster)
-        rs = refined_sites(uv, kinds, domain, spacing_mm=spacing, raster_mm=raster)
-        sites, site_kind_in = rs.sites_uv, rs.site_kind
+    sites, site_kind_in = _sites_for(uv, kinds, domain, cs, boundary=boundary, spacing_mm=spacing_mm)
     timings["sites"] = time.perf_counter() - t
     t = time.perf_counter()
     graph = voronoi_graph(sites, domain)
-    m = graph.n_sites
-    skind = np.zeros(m, np.int64)
+    skind = np.zeros(graph.n_sites, np.int64)
     skind[graph.site_cell] = site_kind_in  # duplicates: the last one's kind (they coincide)
-    tree = cKDTree(graph.sites_uv)
-    _, point_site = tree.query(uv, workers=-1)
+    locator0 = Locator(graph.sites_uv, np.arange(graph.n_sites))
+    point_site = locator0(uv)
     timings["locate"] = time.perf_counter() - t
     t = time.perf_counter()
-    merged = 0
-    if boundary == "paper":
-        comp = np.arange(m)
-        comp_kind = skind.copy()
-    else:
-        comp = region_components(m, graph.adjacency(), skind)
-        comp_kind = np.zeros(comp.max() + 1, np.int64)
-        comp_kind[comp] = skind
-        comp, comp_kind, merged = _absorb_small(
-            graph,
-            comp,
-            comp_kind,
-            point_site,
-            kinds,
-            np.where(k1 > FLAT_K, k1, 0.0),
-            min_points=min_region_points,
-            min_area=min_region_share * (u1 - u0) * (v1 - v0),
-            harmless_area=harmless_share * (u1 - u0) * (v1 - v0),
-            gentle_k=1.0 / (GENTLE_RADIUS_FACTOR * size),
-        )
-    part0 = partition(graph, comp)
-    # stable region order: kind, then centroid v, then u
-    cen = part0.centroids()
-    order = np.lexsort((np.round(cen[:, 0], 9), np.round(cen[:, 1], 9), comp_kind))
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    site_region = rank[comp]
-    region_kind = comp_kind[order]
-    part = Partition(
-        domain=part0.domain,
-        vertices=part0.vertices,
-        edges=part0.edges,
-        edge_regions=np.where(part0.edge_regions >= 0, rank[np.maximum(part0.edge_regions, 0)], -1),
-        loops=tuple(part0.loops[i] for i in order),
+    opts = {"min_region_points": min_region_points, "min_region_share": min_region_share,
+            "harmless_share": harmless_share}
+    comp, comp_kind, merged = _components(
+        graph, skind, point_site, kinds, k1, domain, boundary=boundary, opts=opts
     )
-    cen = cen[order]
+    lay = _ordered(graph, comp, comp_kind)
     timings["boundary"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    areas, total = partition_areas(surface, part)
+    areas, total = partition_areas(surface, lay.part)
     timings["areas"] = time.perf_counter() - t
-
-    n_reg = part.n_regions
-    point_region = site_region[point_site]
-    counts = np.bincount(point_region, minlength=n_reg)
-    good = np.bincount(point_region, (kinds == region_kind[point_region]).astype(float), minlength=n_reg)
-    kpos = np.where(k1 > FLAT_K, k1, 0.0)
-    kmax = np.zeros(n_reg)
-    np.maximum.at(kmax, point_region, kpos)
-    width = max(2, len(str(n_reg)))
-    summaries = tuple(
-        RegionSummary(
-            id=f"R{r + 1:0{width}d}",
-            kind=KINDS[int(region_kind[r])],
-            area_mm2=float(areas[r]),
-            points=int(counts[r]),
-            purity=float(good[r] / counts[r]) if counts[r] else 1.0,
-            min_radius_of_curvature_mm=float(1.0 / kmax[r]) if kmax[r] > 0 else None,
-        )
-        for r in range(n_reg)
-    )
-    if before_trim is not None:
-        before_trim(summaries, functools.partial(_nearest_region, tree, site_region))
-
-    t = time.perf_counter()
-    say(f"segmentation: trimming {part.n_regions} sub-faces")
-    tf = build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False, check=check_faces)
-    timings["trim"] = time.perf_counter() - t
-    site_ids = np.arange(m)
-    regions = [
-        Region(
-            id=sm.id,
-            kind=sm.kind,
-            shape=tf.shapes[r],
-            area_mm2=sm.area_mm2,
-            points=sm.points,
-            purity=sm.purity,
-            min_radius_of_curvature_mm=sm.min_radius_of_curvature_mm,
-            site_indices=site_ids[site_region == r],
-            centroid_uv=cen[r],
-        )
-        for r, sm in enumerate(summaries)
-    ]
+    point_region = lay.site_region[point_site]
+    regions, good = _regions_of(lay, areas, point_region, kinds, k1)
     return Segmentation(
-        regions=tuple(regions),
+        regions=regions,
         sites_uv=graph.sites_uv,
-        site_kind=region_kind[site_region].astype(np.int8),
-        site_region=site_region,
+        site_kind=lay.region_kind[lay.site_region].astype(np.int8),
+        site_region=lay.site_region,
         point_region=point_region,
         cluster_report=tuple(_cluster_summary(kc) for kc in cs.report),
         cluster_fits=cs.report,
         cluster_sites_uv=cs.sites_uv,
         cluster_site_kind=cs.site_kind,
         boundary_mode=boundary,
-        parent_shape=tf.parent_shape,
         parent_area_mm2=float(total),
-        partition=part,
-        purity=float(good.sum() / n),
+        partition=lay.part,
+        purity=float(good.sum() / len(uv)),
         merged_regions=int(merged),
         timings_s=timings,
-        _tree=tree,
     )
+
+
+def build_faces(surface: BSplineSurface, segmentation: Segmentation, *, check: bool | str = True):
+    """The trimmed faces of a partition: one per region, neighbours sharing their edges.
+
+    Parameters
+    ----------
+    surface : BSplineSurface
+        The surface the segmentation partitions.
+    segmentation : Segmentation
+    check : bool or "full"
+        Check every face (:func:`freeseg_cad.occ.trim.build_trimmed_faces`): ``True`` the
+        analyzer's wire and face checks plus every edge's curve check, ``"full"``
+        ``BRepCheck_Analyzer`` itself.
+
+    Returns
+    -------
+    freeseg_cad.occ.trim.TrimmedFaces
+        In the segmentation's region order; ``segmentation.with_faces(faces)`` attaches them.
+
+    Raises
+    ------
+    TrimError
+        OpenCascade could not build valid faces.
+    """
+    from .occ.trim import build_trimmed_faces
+
+    part = segmentation.partition
+    return build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False, check=check)
+
+
+def segment_surface(surface: BSplineSurface, uv, kinds, k1, *, check_faces: bool | str = True,
+                    **options) -> Segmentation:
+    """:func:`partition_surface` then :func:`build_faces`: the regions with their trimmed faces.
+
+    ``options`` are :func:`partition_surface`'s; ``check_faces`` is :func:`build_faces`'s ``check``.
+    Raises what either raises (:class:`~freeseg_cad.errors.TrimError` for invalid faces).
+    """
+    seg = partition_surface(surface, uv, kinds, k1, **options)
+    return seg.with_faces(build_faces(surface, seg, check=check_faces))

@@ -24,7 +24,6 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,14 +32,11 @@ import numpy as np
 from .constants import KIND_COLOURS, KINDS
 from .errors import InputError
 from .plots import PLOT_FILES, _cam, write_plots
+from .points_csv import REQUIRED_COLUMNS, _decode, _read_table, read_points_table
 
 __all__ = ["write_report", "rebuild_report", "read_points_table", "PlotData", "PLOT_FILES",
            "REQUIRED_COLUMNS", "KIND_COLOURS", "CAPTIONS"]
 
-#: Columns of points.csv the report needs (DESIGN.md; ``k1``, ``k2``, ``z_fit`` are used if there).
-REQUIRED_COLUMNS = ("x", "y", "z", "u", "v", "K", "H", "kind", "region")
-_NUMERIC = ("x", "y", "z", "u", "v", "K", "H", "k1", "k2", "z_fit")
-_TEXT = ("kind", "region")
 #: The columns the plots draw (a rebuild reads only these).
 _PLOTTED = ("u", "v", "z", "K", "H", "z_fit", "kind", "region")
 _REWRITE = "rewrite the OUTDIR with `freeseg segment`"
@@ -65,101 +61,6 @@ CAPTIONS = {  # file: (title, caption)
     "deviation.png": ("Fit deviation", "Measured z minus the fitted surface at every point (µm): noise "
                       "should look like noise."),
 }
-
-
-# ------------------------------------------------------------------------------------------------
-# the per-point table
-# ------------------------------------------------------------------------------------------------
-def _first_bad_line(path: Path, header: list[str], columns: Sequence[str]) -> str:
-    """Where points.csv stops making sense (only called once pyarrow has refused the file)."""
-    import csv
-
-    numeric = [i for i, name in enumerate(header) if name in _NUMERIC and name in columns]
-    with open(path, newline="", errors="replace") as f:
-        for lineno, row in enumerate(csv.reader(f), start=1):
-            if lineno == 1:
-                continue
-            if len(row) != len(header):
-                return f"line {lineno}: {len(row)} fields, the header has {len(header)}"
-            for i in numeric:
-                try:
-                    float(row[i])
-                except ValueError:
-                    return f"line {lineno}: column {header[i]!r} holds {row[i]!r}, not a number"
-    return "no single line is at fault"
-
-
-def _read_table(path: Path, columns: Sequence[str] | None = None):
-    """points.csv -> (numeric columns, text columns as ``[(dictionary, indices), ...]`` per chunk).
-
-    The text columns are read dictionary-encoded: a few distinct strings and an int32 index per
-    row (``to_pylist`` of 1e6 strings took ~0.4 s per column).
-    """
-    import csv
-
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-
-    if not path.is_file():
-        raise InputError(f"{path}: no such file; an OUTDIR written by `freeseg segment` holds points.csv")
-    try:
-        with open(path, newline="") as f:
-            header = next(csv.reader([f.readline()]), [])
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot be read ({exc}); {_REWRITE}") from exc
-    missing = [c for c in REQUIRED_COLUMNS if c not in header]
-    if missing:
-        raise InputError(f"{path}: line 1: the header lacks column(s) {', '.join(missing)} "
-                         f"(it has {', '.join(header)}); " + _REWRITE)
-    wanted = [c for c in (_NUMERIC + _TEXT) if c in header and (columns is None or c in columns)]
-    types = {c: pa.float64() for c in wanted if c in _NUMERIC}
-    types.update({c: pa.dictionary(pa.int32(), pa.string()) for c in wanted if c in _TEXT})
-    try:
-        table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
-            column_types=types, strings_can_be_null=False, include_columns=wanted))
-    except (pa.ArrowInvalid, pa.ArrowTypeError, OSError) as exc:
-        where = _first_bad_line(path, header, wanted)
-        raise InputError(f"{path}: {where} ({str(exc).splitlines()[0]}); "
-                         + _REWRITE) from exc
-    if table.num_rows == 0:
-        raise InputError(f"{path}: holds no points; " + _REWRITE)
-    numeric = {c: table.column(c).to_numpy().astype(float, copy=False) for c in wanted if c in _NUMERIC}
-    text = {c: [(ch.dictionary.to_pylist(), ch.indices.to_numpy(zero_copy_only=False))
-                for ch in table.column(c).chunks] for c in wanted if c in _TEXT}
-    return numeric, text
-
-
-def _decode(chunks, lookup) -> np.ndarray:
-    """A dictionary-encoded column mapped through ``lookup(list of str) -> (k,) array``."""
-    return np.concatenate([np.asarray(lookup(dic))[idx] for dic, idx in chunks]) if chunks else np.array([])
-
-
-def read_points_table(path: str | Path, *, columns: Sequence[str] | None = None) -> dict[str, np.ndarray]:
-    """Read an OUTDIR's points.csv (pyarrow's reader) into numpy columns.
-
-    Parameters
-    ----------
-    path : path
-    columns : sequence of str, optional
-        Read (and check) only these columns; all by default. The header must hold
-        :data:`REQUIRED_COLUMNS` either way.
-
-    Returns
-    -------
-    dict
-        ``x, y, z, u, v, K, H`` (and ``k1, k2, z_fit`` when present) as (n,) float arrays,
-        ``kind`` and ``region`` as (n,) object arrays of str.
-
-    Raises
-    ------
-    InputError
-        The file is missing, lacks a required column, or holds a line that is not numbers.
-    """
-    numeric, text = _read_table(Path(path), columns)
-    out = dict(numeric)
-    for name, chunks in text.items():
-        out[name] = _decode(chunks, lambda dic: np.asarray(dic, dtype=object))
-    return out
 
 
 # ------------------------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""The whole job from the command line, judged by the design card's own checker (../shared/tools/check_outdir.py)."""
+"""The whole job from the command line, judged by the project's own checker (``freeseg check``; .ci/run also
+runs the design card's ../shared/tools/check_outdir.py on a sample and requires both to agree)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,6 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CHECKER = ROOT.parent / "shared" / "tools" / "check_outdir.py"
 SAMPLES = ROOT / "models" / "samples"
 
 
@@ -22,11 +22,9 @@ def _freeseg(*args, cwd=None):
                           cwd=cwd, timeout=900)
 
 
-def _check(kind, outdir, *extra):
-    if not CHECKER.exists():
-        pytest.skip(f"{CHECKER} is not beside this checkout")
-    r = subprocess.run([sys.executable, str(CHECKER), kind, str(outdir), *map(str, extra)], capture_output=True,
-                       text=True, timeout=600)
+def _check(outdir, *extra):
+    """``freeseg check OUTDIR [...]``: (exit code, its output)."""
+    r = _freeseg("check", outdir, *extra)
     return r.returncode, (r.stdout + r.stderr).strip()
 
 
@@ -78,14 +76,13 @@ def test_points_csv_rows_are_the_input_in_order(small_run):
     assert np.abs(xyz - pts).max() < 1e-9
 
 
-@pytest.mark.parametrize("check", ["invariants", "metadata", "cam"])
-def test_design_card_checker(small_run, check):
-    _, truth, out = small_run
-    extra = [truth] if check == "cam" else []
-    if check == "cam":
-        extra.append("min_time_reduction=0.15")
-    rc, msg = _check(check, out, *extra)
+def test_the_project_checker_passes_it(small_run):
+    """Tiling, areas, STEP validity, names, colours and attributes read back, points.csv, sheet, cam."""
+    _, _, out = small_run
+    rc, msg = _check(out)
     assert rc == 0, msg
+    for name in ("regions: ok", "tiling: ok", "assembly: ok", "cam: ok"):
+        assert name in msg, msg
 
 
 def test_classification_of_the_shipped_paper_sample(tmp_path):
@@ -93,9 +90,7 @@ def test_classification_of_the_shipped_paper_sample(tmp_path):
     out = tmp_path / "paper"
     r = _freeseg("segment", SAMPLES / "paper_1mm.txt", "-o", out, "--no-toolpaths", "--no-report", "--quiet")
     assert r.returncode == 0, r.stderr
-    rc, msg = _check("classify", out, SAMPLES / "paper_1mm_truth.npz")
-    assert rc == 0, msg
-    rc, msg = _check("invariants", out)
+    rc, msg = _check(out, "--truth", SAMPLES / "paper_1mm_truth.npz")
     assert rc == 0, msg
 
 

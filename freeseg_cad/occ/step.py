@@ -50,6 +50,7 @@ __all__ = [
     "SOLID_COLOUR",
     "StepMetadata",
     "write_region_step",
+    "add_attributes",
     "write_assembly_step",
     "read_step_metadata",
     "step_string",
@@ -228,6 +229,17 @@ def _append_attributes(text: str, rows: list[tuple[str, str, str]]) -> str:
         raise ExportError("no shape representation context found for the product in the written file")
     block = _attribute_entities(rows, pd_id, ctx_id, max_id + 1)
     return text[:end] + block + text[end:]
+
+
+def add_attributes(text: str, attributes: Mapping[str, str | float | int]) -> str:
+    """A one-product Part 21 text with user-defined attributes on its product (CAx-IF practice).
+
+    The same entities :func:`write_region_step` writes for its ``attributes``: a text operation,
+    no OpenCascade, so a file translated elsewhere (a worker) gets its attributes where they are
+    known. Raises as :func:`write_region_step` for bad attributes.
+    """
+    rows = _check_attributes(attributes)
+    return _append_attributes(text, rows) if rows else text
 
 
 # ------------------------------------------------------------------------------------------------
