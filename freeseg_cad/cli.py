@@ -50,12 +50,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     w = sub.add_parser("workpiece", help="write a parametric test surface as a CMM-style cloud")
     w.add_argument("name", help="peaks, saddle, bumps or paper")
-    w.add_argument("-o", "--output", required=True, metavar="CLOUD.txt", help="cloud file to write (x y z text)")
+    w.add_argument("-o", "--output", required=True, metavar="CLOUD.txt", help="cloud file to write (x y z)")
     w.add_argument("--size-mm", type=_positive("--size-mm"), default=100.0, help="edge length (default 100)")
-    w.add_argument("--pitch-mm", type=_positive("--pitch-mm"), default=None, help="grid pitch (default 1 mm)")
-    w.add_argument("--noise-mm", type=_nonneg("--noise-mm"), default=0.0035, help="z noise sigma (default 0.0035)")
+    w.add_argument("--pitch-mm", type=_positive("--pitch-mm"), default=None,
+                   help="grid pitch (default 1 mm), ring or line spacing (default 0.5 mm)")
+    w.add_argument("--noise-mm", type=_nonneg("--noise-mm"), default=0.0035,
+                   help="z noise sigma (default 0.0035)")
     w.add_argument("--seed", type=int, default=0)
-    w.add_argument("--scattered", action="store_true", help="random (x, y) instead of a grid")
+    w.add_argument("--scattered", action="store_true", help="random (x, y): the same as --pattern scattered")
+    w.add_argument("--pattern", choices=("grid", "rings", "lines", "scattered"), default=None,
+                   help="grid (default), rings (CMM circles), lines (laser line scanner) or scattered")
+    w.add_argument("--outline", choices=("square", "disc", "L", "holes"), default="square",
+                   help="square (default), disc (round part), L (L-shaped plate), holes (plate with holes)")
+    w.add_argument("--along-mm", type=_positive("--along-mm"), default=None,
+                   help="spacing along a ring (default: the ring spacing) or a line (a tenth of the spacing)")
+    w.add_argument("--jitter-mm", type=_nonneg("--jitter-mm"), default=None,
+                   help="xy jitter sigma (default: a tenth of the line spacing for lines, else 0)")
+    w.add_argument("--points", type=int, default=None, help="points of a scattered cloud (default: as the grid)")
     w.add_argument("--step", metavar="SOLID.step", help="also write the solid workpiece (block, free-form top)")
     w.add_argument("--truth", metavar="TRUTH.npz", help="also write exact x, y, K, H, k1, k2, cls per point")
     w.add_argument("--verbose", action="store_true")
@@ -98,13 +109,15 @@ def _cmd_workpiece(a) -> int:
     from .workpieces import sample_points, workpiece
 
     wp = workpiece(a.name, a.size_mm)
-    pts = sample_points(wp, pitch_mm=a.pitch_mm, noise_mm=a.noise_mm, seed=a.seed, scattered=a.scattered)
+    if a.points is not None and a.points < 1:
+        raise InputError(f"--points {a.points}: give a positive number of points")
+    pts = sample_points(wp, pattern=a.pattern, outline=a.outline, pitch_mm=a.pitch_mm, along_mm=a.along_mm,
+                        noise_mm=a.noise_mm, jitter_mm=a.jitter_mm, seed=a.seed, scattered=a.scattered,
+                        n_points=a.points)
     out = Path(a.output)
     if out.is_dir():
         raise InputError(f"{out}: is a folder; give a file name for the cloud")
-    header = (f"# freeseg workpiece {a.name}: size {a.size_mm:g} mm, pitch {a.pitch_mm or min(1.0, a.size_mm / 100):g} mm, "
-              f"noise {a.noise_mm:g} mm, seed {a.seed}{', scattered' if a.scattered else ''}\n")
-    _write_cloud(out, pts, header)
+    _write_cloud(out, pts, _workpiece_header(a))
     if a.truth:
         c = wp.curvature(pts[:, 0], pts[:, 1])
         cls = np.where(c.K < 0, 2, np.where(c.H > 0, 1, 0))
@@ -112,10 +125,23 @@ def _cmd_workpiece(a) -> int:
         np.savez_compressed(tmp, x=pts[:, 0], y=pts[:, 1], K=c.K, H=c.H, k1=c.k1, k2=c.k2, cls=cls)
         os.replace(tmp, a.truth)
     if a.step:
-        _write_workpiece_step(wp, a.pitch_mm, Path(a.step))
+        _write_workpiece_step(wp, a.pitch_mm if a.pattern in (None, "grid") else None, Path(a.step))
     print(f"freeseg: wrote {len(pts)} points to {out}" + (f" and the solid to {a.step}" if a.step else ""),
           file=sys.stderr)
     return 0
+
+
+def _workpiece_header(a) -> str:
+    """The cloud's comment line (unchanged for grids on the square, as before patterns existed)."""
+    pattern = "scattered" if a.scattered else (a.pattern or "grid")
+    extra = ", scattered" if pattern == "scattered" else ""
+    if pattern in ("rings", "lines"):
+        extra = f", {pattern}" + (f" {a.along_mm:g} mm along" if a.along_mm else "")
+    if a.outline != "square":
+        extra += f", outline {a.outline}"
+    pitch = a.pitch_mm or {"rings": 0.5, "lines": 0.5}.get(pattern, 1.0) * min(1.0, a.size_mm / 100)
+    return (f"# freeseg workpiece {a.name}: size {a.size_mm:g} mm, pitch {pitch:g} mm, "
+            f"noise {a.noise_mm:g} mm, seed {a.seed}{extra}\n")
 
 
 def _write_cloud(path: Path, pts, header: str) -> None:
