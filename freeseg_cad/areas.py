@@ -6,8 +6,7 @@ instead (:func:`partition_areas`): Green's theorem turns each region's surface a
 integral over its straight boundary edges, with the inner integral tabulated per knot span. It
 agrees with ``BRepGProp`` at tolerance 1e-12 to ~1e-12 and at its usual 1e-9 (what
 ``check_outdir.py invariants`` uses, which allows 1e-6) to ~1e-8, the accuracy of ``BRepGProp``
-itself there (``tests/test_trim.py``, ``tests/test_regions.py``); 0.2-0.5 s for a 200 x 200-span
-surface.
+itself there (``tests/test_trim.py``, ``tests/test_regions.py``). Its cost: docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -154,7 +153,7 @@ def partition_areas(
 
     The default orders (6, 12, 6, 6) agree with (16, 24, 16, 16) to ~1e-12 on the refined
     segmentations of the workpieces (``paper`` at 1e6 points 7e-16, ``peaks`` at 0.5 mm 9e-13;
-    (6, 12, 10, 10) took 1.6x as long for 2e-13); on a steep 8 mm Gaussian bump of sigma 2.8 mm over
+    (6, 12, 10, 10) 2e-13); on a steep 8 mm Gaussian bump of sigma 2.8 mm over
     0.75-1.5 mm spans (6, 8, 6, 6) was off by 2.5e-8: the v order matters most. ``BRepGProp`` at
     tolerance 1e-12 agrees to ~1e-12 (``tests/test_trim.py``), at its usual 1e-9 only to ~1e-8.
 

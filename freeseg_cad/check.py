@@ -225,12 +225,13 @@ def _check_cam(man: Manifest) -> list[str]:
     return probs
 
 
-def classify_figures(out: Path, truth: str | Path) -> dict:
+def classify_figures(out: Path, truth: str | Path, *, planar_k: float = 2e-3) -> dict:
     """Kinds of points.csv against a truth file (``x, y, K, H, k1, k2, cls`` per point, input order).
 
     Returns ``kinds_all`` (a point within 1 mm of a change of kind may take any kind found within 1 mm),
-    ``kinds_away`` (points farther than 2 mm from a change of kind: their own kind; near-planar points
-    may be convex) and ``h_rel_rms`` (RMS of H error over RMS of H).
+    ``kinds_away`` (points farther than 2 mm from a change of kind: their own kind; near-planar points,
+    both principal curvatures under ``planar_k`` 1/mm, may be convex) and ``h_rel_rms`` (RMS of H
+    error over RMS of H).
     """
     from scipy.spatial import cKDTree
 
@@ -248,7 +249,7 @@ def classify_figures(out: Path, truth: str | Path) -> dict:
         other = xy[cls != c]
         if len(other):
             away[cls == c] = cKDTree(other).query(xy[cls == c])[0]
-    near_planar = np.maximum(np.abs(t["k1"]), np.abs(t["k2"])) < 2e-3
+    near_planar = np.maximum(np.abs(t["k1"]), np.abs(t["k2"])) < planar_k
     strict = (got == cls) | (near_planar & (got == 0))
     tolerant = strict.copy()
     for c in range(3):
@@ -295,7 +296,9 @@ def check_outdir(outdir: str | Path, *, truth: str | Path | None = None, geometr
         problems["assembly"] = _check_assembly(out, man)
     problems["cam"] = _check_cam(man)
     if truth is not None:
-        figures.update(classify_figures(out, truth))
+        # near-planar: under the design card's 500 mm radius, or under the run's own (scale-aware) tolerance
+        pk = max(2e-3, float(man.classification.get("planar_curvature_per_mm") or 0.0))
+        figures.update(classify_figures(out, truth, planar_k=pk))
         probs = []
         if figures["kinds_away"] < 0.99:
             probs.append(f"kinds beyond 2 mm of a change agree for {figures['kinds_away']:.2%} (< 99 %)")

@@ -10,8 +10,8 @@ degree >= 1 reproduces linear functions from its Greville points). The container
 general (any poles), and so is the evaluation.
 
 Evaluating derivatives from the poles and knots here (scipy) agrees with OpenCascade's
-``GeomLProp_SLProps`` to about 1e-14 (see ``tests/test_surface.py``), against ~10-15 µs a point
-through the OCP binding.
+``GeomLProp_SLProps`` to about 1e-14 (see ``tests/test_surface.py``), vectorised where the OCP
+binding takes one call per point (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -148,9 +148,8 @@ class BSplineSurface:
 
         Notes
         -----
-        scipy's ``NdBSpline`` (compiled) evaluates one derivative of the 3-vector surface at 1e6
-        scattered points in ~0.25 s here; a numpy version of the NURBS Book's A2.3 took ~4 s.
-        Points on a grid are faster still with :meth:`grid_derivatives`.
+        Evaluated by scipy's compiled ``NdBSpline``, one derivative of the 3-vector surface at a
+        time. Points on a grid are faster with :meth:`grid_derivatives`.
         """
         from scipy.interpolate import NdBSpline
 
@@ -174,7 +173,7 @@ class BSplineSurface:
         -------
         dict of str -> (nu_pts, nv_pts, 3) float
             Same keys as :meth:`derivatives`. Separable: two small basis matrices and dense
-            products, ~0.1 s for a 1001 x 1001 grid.
+            products.
         """
         bu = [basis_matrix(self.knots_u, self.degree_u, u, d) for d in range(nderiv + 1)]
         bv = [basis_matrix(self.knots_v, self.degree_v, v, d) for d in range(nderiv + 1)]
