@@ -641,8 +641,11 @@ def segment_surface(surface: BSplineSurface, uv, kinds, k1, *, check_faces: bool
                     **options) -> Segmentation:
     """:func:`partition_surface` then :func:`build_faces`: the regions with their trimmed faces.
 
-    ``options`` are :func:`partition_surface`'s; ``check_faces`` is :func:`build_faces`'s ``check``.
+    ``options`` are :func:`partition_surface`'s; ``check_faces`` is :func:`build_faces`'s ``check``;
+    ``timings_s`` gains ``trim`` (the faces).
     Raises what either raises (:class:`~freeseg_cad.errors.TrimError` for invalid faces).
     """
     seg = partition_surface(surface, uv, kinds, k1, **options)
-    return seg.with_faces(build_faces(surface, seg, check=check_faces))
+    t = time.perf_counter()
+    faced = seg.with_faces(build_faces(surface, seg, check=check_faces))
+    return dataclasses.replace(faced, timings_s={**seg.timings_s, "trim": time.perf_counter() - t})
