@@ -58,8 +58,9 @@ class CheckReport:
         out = []
         for name, probs in self.problems.items():
             if probs:
-                out += [f"{name}: {p}" for p in probs[:5]] + ([f"{name}: ... {len(probs) - 5} more"]
-                                                              if len(probs) > 5 else [])
+                out += [f"{name}: {p}" for p in probs[:5]] + (
+                    [f"{name}: ... {len(probs) - 5} more"] if len(probs) > 5 else []
+                )
             else:
                 out.append(f"{name}: ok")
         return out
@@ -96,7 +97,9 @@ def _check_sheet(out: Path, man: Manifest) -> list[str]:
         rows = list(csv.DictReader(f))
     ids = [r.get("region") for r in rows]
     if ids != [r.id for r in man.regions]:
-        return [f"setup_sheet.csv lists regions {ids[:5]}..., the manifest {[r.id for r in man.regions][:5]}..."]
+        return [
+            f"setup_sheet.csv lists regions {ids[:5]}..., the manifest {[r.id for r in man.regions][:5]}..."
+        ]
     return []
 
 
@@ -145,12 +148,16 @@ def _boundary_distance(points: np.ndarray, man: Manifest, box) -> np.ndarray:
     """xy distance of points to the part's boundary: the outline rings, else the faces' xy box."""
     rings = []
     if man.outline:
-        rings = [np.asarray(r, float) for r in [man.outline.get("outer") or [], *(man.outline.get("holes") or [])]
-                 if len(r) >= 3]
+        rings = [
+            np.asarray(r, float)
+            for r in [man.outline.get("outer") or [], *(man.outline.get("holes") or [])]
+            if len(r) >= 3
+        ]
     if not rings:
         x0, x1, y0, y1 = box
-        return np.minimum.reduce([abs(points[:, 0] - x0), abs(points[:, 0] - x1), abs(points[:, 1] - y0),
-                                  abs(points[:, 1] - y1)])
+        return np.minimum.reduce(
+            [abs(points[:, 0] - x0), abs(points[:, 0] - x1), abs(points[:, 1] - y0), abs(points[:, 1] - y1)]
+        )
     import shapely
 
     lines = shapely.multilinestrings([np.vstack([r, r[:1]]) for r in rings])
@@ -172,12 +179,19 @@ def _check_tiling(man: Manifest, faces_of: dict, figures: dict) -> list[str]:
         pts = np.concatenate(free) if free else np.zeros((1, 3))
         box = (pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max())
     inside = sum(bool((_boundary_distance(e, man, box) > 1e-2).any()) for e in free)
-    figures.update(area_rel_error=err, free_edges=len(free), free_edges_inside=inside, multiple_edges=multiple,
-                   free_length_mm=length)
+    figures.update(
+        area_rel_error=err,
+        free_edges=len(free),
+        free_edges_inside=inside,
+        multiple_edges=multiple,
+        free_length_mm=length,
+    )
     probs = []
     if err > 1e-5:
-        probs.append(f"region areas sum to {areas.sum():.4f} mm², the surface is {man.surface_area_mm2:.4f} "
-                     f"(relative error {err:.1e})")
+        probs.append(
+            f"region areas sum to {areas.sum():.4f} mm², the surface is {man.surface_area_mm2:.4f} "
+            f"(relative error {err:.1e})"
+        )
     if inside:
         probs.append(f"{inside} free edges lie inside the part (gaps between regions)")
     if multiple:
@@ -213,15 +227,19 @@ def _check_cam(man: Manifest) -> list[str]:
         rmin = r.min_radius_of_curvature_mm
         rest = cam.get("rest_area_mm2") or 0.0
         if rmin is not None and cam["tool_diameter_mm"] / 2 > rmin * (1 + 1e-9) and not rest > 0:
-            probs.append(f"{r.id}: ball radius {cam['tool_diameter_mm'] / 2:g} mm > min concave radius "
-                         f"{rmin:.4g} mm with no rest area reported")
+            probs.append(
+                f"{r.id}: ball radius {cam['tool_diameter_mm'] / 2:g} mm > min concave radius "
+                f"{rmin:.4g} mm with no rest area reported"
+            )
     c = man.comparison
     if c:
         w, s = c.get("whole") or {}, c.get("segmented") or {}
         if w.get("time_s") and s.get("time_s") is not None:
             tr = 1 - s["time_s"] / w["time_s"]
             if not math.isclose(tr, c.get("time_reduction", float("nan")), rel_tol=1e-6, abs_tol=1e-9):
-                probs.append(f"time_reduction {c.get('time_reduction')} is not 1 - segmented/whole = {tr:.6f}")
+                probs.append(
+                    f"time_reduction {c.get('time_reduction')} is not 1 - segmented/whole = {tr:.6f}"
+                )
     return probs
 
 
@@ -259,11 +277,16 @@ def classify_figures(out: Path, truth: str | Path, *, planar_k: float = 2e-3) ->
             tolerant |= (got == c) & np.isfinite(d)
     far = away > 2.0
     h_rel = float(np.sqrt(np.mean((p["H"] - t["H"]) ** 2)) / max(np.sqrt(np.mean(t["H"] ** 2)), 1e-300))
-    return {"kinds_all": float(tolerant.mean()), "kinds_away": float(strict[far].mean()) if far.any() else 1.0,
-            "h_rel_rms": h_rel}
+    return {
+        "kinds_all": float(tolerant.mean()),
+        "kinds_away": float(strict[far].mean()) if far.any() else 1.0,
+        "h_rel_rms": h_rel,
+    }
 
 
-def check_outdir(outdir: str | Path, *, truth: str | Path | None = None, geometry: bool = True) -> CheckReport:
+def check_outdir(
+    outdir: str | Path, *, truth: str | Path | None = None, geometry: bool = True
+) -> CheckReport:
     """Check an OUTDIR written by ``freeseg segment`` (see the module notes).
 
     Parameters

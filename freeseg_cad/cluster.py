@@ -516,8 +516,14 @@ def cluster_kinds(
     point_patch, patch_kind, rshape, cell_mm = raster_patches(uv, kinds, domain, cells=cells)
     min_points = max(3, int(np.ceil(min_kind_share * n)))
 
-    opts = dict(clusters=clusters, seed=seed, max_samples=max_samples, sweep_samples=sweep_samples, m=m,
-                refit_tol=refit_tol)
+    opts = dict(
+        clusters=clusters,
+        seed=seed,
+        max_samples=max_samples,
+        sweep_samples=sweep_samples,
+        m=m,
+        refit_tol=refit_tol,
+    )
     fits: dict[int, dict] = {}
     for k in range(len(KINDS)):
         idx = np.flatnonzero(kinds == k)
@@ -530,8 +536,20 @@ def cluster_kinds(
     return _collect(uv, kinds, fits, centres, added)
 
 
-def _fit_kind(Xk, idx, k: int, n_patches: int, min_points: int, *, clusters, seed, max_samples, sweep_samples, m,
-              refit_tol) -> dict:
+def _fit_kind(
+    Xk,
+    idx,
+    k: int,
+    n_patches: int,
+    min_points: int,
+    *,
+    clusters,
+    seed,
+    max_samples,
+    sweep_samples,
+    m,
+    refit_tol,
+) -> dict:
     """The FCM fit of one kind's points ``Xk`` (normalised features, indices ``idx``), as a dict."""
     info = dict(kind=KINDS[k], n_points=len(idx), n_patches=n_patches)
     if len(idx) < min_points:
@@ -544,7 +562,9 @@ def _fit_kind(Xk, idx, k: int, n_patches: int, min_points: int, *, clusters, see
         sweep = _subsample(np.arange(len(sample)), sweep_samples, rng)
         chosen, tried = choose_cluster_count(Xs[sweep], c_min=max(1, n_patches), m=m, seed=seed)
         c = len(chosen.centres)
-        fit = fuzzy_cmeans(Xs, c, m=m, seed=seed, tol=refit_tol, init_centres=chosen.centres) if c > 1 else None
+        fit = (
+            fuzzy_cmeans(Xs, c, m=m, seed=seed, tol=refit_tol, init_centres=chosen.centres) if c > 1 else None
+        )
         fit = fit or fuzzy_cmeans(Xs, 1, m=m)
     else:
         c = min(int(clusters), len(sample))
@@ -588,10 +608,16 @@ def _collect(uv, kinds, fits: dict, centres: dict, added: dict) -> ClusterSites:
     for k, f in fits.items():
         fit = f.get("fit")
         kc = KindClusters(
-            kind=f["kind"], n_points=f["n_points"], n_samples=f["n_samples"], n_patches=f["n_patches"],
-            clusters=f["clusters"], validity=f.get("validity", {}),
-            iterations=fit.iterations if fit else 0, converged=fit.converged if fit else True,
-            fpc=fit.fpc if fit else 1.0, centres_uv=centres.get(k, np.zeros((0, 2))),
+            kind=f["kind"],
+            n_points=f["n_points"],
+            n_samples=f["n_samples"],
+            n_patches=f["n_patches"],
+            clusters=f["clusters"],
+            validity=f.get("validity", {}),
+            iterations=fit.iterations if fit else 0,
+            converged=fit.converged if fit else True,
+            fpc=fit.fpc if fit else 1.0,
+            centres_uv=centres.get(k, np.zeros((0, 2))),
             added_uv=np.vstack(added[k]) if added.get(k) else np.zeros((0, 2)),
             memberships=fit.memberships if fit else np.zeros((0, 0)),
             sample_index=f.get("sample", np.zeros(0, np.int64)),
@@ -603,5 +629,9 @@ def _collect(uv, kinds, fits: dict, centres: dict, added: dict) -> ClusterSites:
     if sum(len(s) for s in sites) == 0:
         # every kind too small to cluster: one site at the centroid, of the majority kind
         k = int(np.bincount(kinds, minlength=len(KINDS)).argmax())
-        return ClusterSites(uv.mean(axis=0)[None, :], np.array([k], np.int8), np.zeros(1, np.int64), tuple(report))
-    return ClusterSites(np.vstack(sites), np.concatenate(site_kind), np.concatenate(site_cluster), tuple(report))
+        return ClusterSites(
+            uv.mean(axis=0)[None, :], np.array([k], np.int8), np.zeros(1, np.int64), tuple(report)
+        )
+    return ClusterSites(
+        np.vstack(sites), np.concatenate(site_kind), np.concatenate(site_cluster), tuple(report)
+    )

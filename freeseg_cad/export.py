@@ -24,8 +24,14 @@ from .manifest import Manifest, RegionRecord, jsonable
 from .points_csv import points_table, write_points_csv
 from .sheet import write_setup_sheet
 
-__all__ = ["write_outdir", "check_outdir_target", "atomic_outdir", "manifest_of", "manifest_dict",
-           "submit_step_texts"]
+__all__ = [
+    "write_outdir",
+    "check_outdir_target",
+    "atomic_outdir",
+    "manifest_of",
+    "manifest_dict",
+    "submit_step_texts",
+]
 
 
 def check_outdir_target(outdir: str | Path, *, force: bool = False) -> Path:
@@ -34,7 +40,9 @@ def check_outdir_target(outdir: str | Path, *, force: bool = False) -> Path:
     if out.exists() and not out.is_dir():
         raise ExportError(f"{out}: exists and is not a folder; give a folder for the output")
     if out.is_dir() and any(out.iterdir()) and not force:
-        raise ExportError(f"{out}: is not empty; choose an empty or new folder, or pass --force to replace it")
+        raise ExportError(
+            f"{out}: is not empty; choose an empty or new folder, or pass --force to replace it"
+        )
     anc = _existing_ancestor(out)
     if not anc.is_dir():
         raise ExportError(f"{out}: {anc} is a file, not a folder; choose another place for the output")
@@ -94,14 +102,20 @@ def _region_records(res) -> tuple:
     out = []
     for r, (outer, holes) in zip(seg.regions, cells, strict=True):
         rp = plan.region(r.id) if plan is not None else None
-        out.append(RegionRecord(
-            id=r.id, kind=r.kind, area_mm2=float(r.area_mm2), points=int(r.points), purity=float(r.purity),
-            min_radius_of_curvature_mm=r.min_radius_of_curvature_mm,
-            centroid_uv=[float(a) for a in r.centroid_uv],
-            outline_uv=[np.round(np.asarray(ring, float), 6).tolist() for ring in (outer, *holes)],
-            cam=None if rp is None else dict(rp.cam),
-            toolpath=None if rp is None or rp.toolpath is None else dict(rp.toolpath),
-        ))
+        out.append(
+            RegionRecord(
+                id=r.id,
+                kind=r.kind,
+                area_mm2=float(r.area_mm2),
+                points=int(r.points),
+                purity=float(r.purity),
+                min_radius_of_curvature_mm=r.min_radius_of_curvature_mm,
+                centroid_uv=[float(a) for a in r.centroid_uv],
+                outline_uv=[np.round(np.asarray(ring, float), 6).tolist() for ring in (outer, *holes)],
+                cam=None if rp is None else dict(rp.cam),
+                toolpath=None if rp is None or rp.toolpath is None else dict(rp.toolpath),
+            )
+        )
     return tuple(out)
 
 
@@ -113,10 +127,14 @@ def _segmentation_json(seg) -> dict | None:
         "boundary": seg.boundary_mode,
         "purity": float(seg.purity),
         "merged_regions": int(seg.merged_regions),
-        "sites": [{"uv": [float(a), float(b)], "kind": KINDS[int(k)], "region": ids[int(g)]}
-                  for (a, b), k, g in zip(seg.sites_uv, seg.site_kind, seg.site_region, strict=True)],
-        "cluster_centres": [{"uv": [float(a), float(b)], "kind": KINDS[int(k)]}
-                            for (a, b), k in zip(seg.cluster_sites_uv, seg.cluster_site_kind, strict=True)],
+        "sites": [
+            {"uv": [float(a), float(b)], "kind": KINDS[int(k)], "region": ids[int(g)]}
+            for (a, b), k, g in zip(seg.sites_uv, seg.site_kind, seg.site_region, strict=True)
+        ],
+        "cluster_centres": [
+            {"uv": [float(a), float(b)], "kind": KINDS[int(k)]}
+            for (a, b), k in zip(seg.cluster_sites_uv, seg.cluster_site_kind, strict=True)
+        ],
         "clusters": jsonable(seg.cluster_report),
         "timings_s": jsonable(seg.timings_s),
     }
@@ -129,8 +147,13 @@ def manifest_of(res) -> Manifest:
     seg, plan = res.segmentation, res.cam
     return Manifest(
         generator="freeseg_cad " + __version__,
-        units={"length": "mm", "time": "s (toolpath, comparison), min (setup sheet)", "speed": "rpm",
-               "feed": "mm/min", "curvature": "1/mm"},
+        units={
+            "length": "mm",
+            "time": "s (toolpath, comparison), min (setup sheet)",
+            "speed": "rpm",
+            "feed": "mm/min",
+            "curvature": "1/mm",
+        },
         input={"path": res.cloud.path, "points": res.cloud.n, "sha256": res.cloud.sha256},
         fit=res.fit.report(),
         domain_uv=list(res.surface.domain),
@@ -138,7 +161,7 @@ def manifest_of(res) -> Manifest:
         classification={
             "planar_curvature_per_mm": res.planar_k,
             "rule": "upward normal; K>=0,H<0 convex; K>=0,H>0 concave; K<0 saddle; "
-                    "|k1|,|k2| < planar: planar (convex)",
+            "|k1|,|k2| < planar: planar (convex)",
             "fractions": {k: float(np.mean(res.kinds == i)) for i, k in enumerate(KINDS)},
         },
         segmentation=_segmentation_json(seg),
@@ -169,10 +192,16 @@ def submit_step_texts(executor, surface, seg, *, solid: bool = False, faces=None
     colours = [KIND_COLOURS[r.kind] for r in seg.regions]
     block = SOLID_COLOUR if solid else None
     if isinstance(executor, InlineExecutor):
-        return [executor.submit(step_texts, surface, seg.partition, names, colours, solid_colour=block, faces=faces)]
+        return [
+            executor.submit(
+                step_texts, surface, seg.partition, names, colours, solid_colour=block, faces=faces
+            )
+        ]
     return [
         executor.submit(step_texts, surface, seg.partition, names, colours, assembly=False),
-        executor.submit(step_texts, surface, seg.partition, names, colours, regions=False, solid_colour=block),
+        executor.submit(
+            step_texts, surface, seg.partition, names, colours, regions=False, solid_colour=block
+        ),
     ]
 
 
@@ -192,8 +221,12 @@ def _step_files(res, man: Manifest, *, solid: bool, executor) -> dict[str, str]:
         if faced is not None and isinstance(ex, InlineExecutor):
             from .occ.trim import TrimmedFaces
 
-            faces = TrimmedFaces(tuple(r.shape for r in faced.regions), faced.parent_shape,
-                                 np.full(len(faced.regions), np.nan), float("nan"))
+            faces = TrimmedFaces(
+                tuple(r.shape for r in faced.regions),
+                faced.parent_shape,
+                np.full(len(faced.regions), np.nan),
+                float("nan"),
+            )
         futures = submit_step_texts(ex, res.surface, seg, solid=solid, faces=faces)
     texts: dict[str, str] = {}
     for part in gather(futures, "the STEP translation of the region faces"):
@@ -203,8 +236,16 @@ def _step_files(res, man: Manifest, *, solid: bool, executor) -> dict[str, str]:
     return texts
 
 
-def write_outdir(res, outdir: str | Path, *, force: bool = False, solid: bool = False, report: bool = True,
-                 progress=None, executor=None) -> Path:
+def write_outdir(
+    res,
+    outdir: str | Path,
+    *,
+    force: bool = False,
+    solid: bool = False,
+    report: bool = True,
+    progress=None,
+    executor=None,
+) -> Path:
     """Write the complete OUTDIR for a result, atomically.
 
     Parameters

@@ -29,8 +29,15 @@ __all__ = ["Manifest", "RegionRecord", "read_manifest", "FORMAT", "VERSION"]
 FORMAT = "freeseg-manifest"
 VERSION = 1
 #: Keys of a region's ``cam`` object that DESIGN.md requires.
-CAM_KEYS = ("tool_type", "tool_diameter_mm", "spindle_rpm", "feed_mm_min", "stepover_mm", "scallop_height_mm",
-            "depth_of_cut_mm")
+CAM_KEYS = (
+    "tool_type",
+    "tool_diameter_mm",
+    "spindle_rpm",
+    "feed_mm_min",
+    "stepover_mm",
+    "scallop_height_mm",
+    "depth_of_cut_mm",
+)
 _REWRITE = "rewrite the OUTDIR with `freeseg segment`"
 
 
@@ -149,14 +156,35 @@ class RegionRecord:
                 raise InputError(f"{where}.cam lacks {', '.join(missing)}; {_REWRITE}")
         tp = d.get("toolpath")
         if tp is not None and not (isinstance(tp, dict) and isinstance(tp.get("time_s"), (int, float))):
-            raise InputError(f"{where}.toolpath: must be an object with a numeric time_s, or null; {_REWRITE}")
-        known = {"id", "kind", "step", "area_mm2", "points", "purity", "min_radius_of_curvature_mm",
-                 "centroid_uv", "outline_uv", "cam", "toolpath", "gcode"}
+            raise InputError(
+                f"{where}.toolpath: must be an object with a numeric time_s, or null; {_REWRITE}"
+            )
+        known = {
+            "id",
+            "kind",
+            "step",
+            "area_mm2",
+            "points",
+            "purity",
+            "min_radius_of_curvature_mm",
+            "centroid_uv",
+            "outline_uv",
+            "cam",
+            "toolpath",
+            "gcode",
+        }
         return cls(
-            id=d["id"], kind=d["kind"], area_mm2=float(d["area_mm2"]), points=int(d["points"]),
-            purity=float(d["purity"]), min_radius_of_curvature_mm=rmin,
-            centroid_uv=list(d.get("centroid_uv") or []), outline_uv=list(d.get("outline_uv") or []),
-            cam=cam, toolpath=tp, extra={k: v for k, v in d.items() if k not in known},
+            id=d["id"],
+            kind=d["kind"],
+            area_mm2=float(d["area_mm2"]),
+            points=int(d["points"]),
+            purity=float(d["purity"]),
+            min_radius_of_curvature_mm=rmin,
+            centroid_uv=list(d.get("centroid_uv") or []),
+            outline_uv=list(d.get("outline_uv") or []),
+            cam=cam,
+            toolpath=tp,
+            extra={k: v for k, v in d.items() if k not in known},
         )
 
 
@@ -246,23 +274,49 @@ class Manifest:
             ``where`` and the key.
         """
         if not isinstance(m, dict) or m.get("format") != FORMAT:
-            raise InputError(f"{where}: not a freeseg manifest (no \"format\": \"{FORMAT}\"); "
-                             "give an OUTDIR written by `freeseg segment`")
+            raise InputError(
+                f'{where}: not a freeseg manifest (no "format": "{FORMAT}"); '
+                "give an OUTDIR written by `freeseg segment`"
+            )
         if not isinstance(m.get("regions"), list):
-            raise InputError(f"{where}: \"regions\" must be a list; {_REWRITE}")
-        regions = tuple(RegionRecord.from_json(r, f"{where}: regions[{i}]") for i, r in enumerate(m["regions"]))
+            raise InputError(f'{where}: "regions" must be a list; {_REWRITE}')
+        regions = tuple(
+            RegionRecord.from_json(r, f"{where}: regions[{i}]") for i, r in enumerate(m["regions"])
+        )
         ids = [r.id for r in regions]
         if len(set(ids)) != len(ids):
             raise InputError(f"{where}: region ids repeat; {_REWRITE}")
         warns = []
         for i, w in enumerate(m.get("warnings") or []):
-            if not isinstance(w, dict) or not isinstance(w.get("code"), str) or not isinstance(w.get("message"), str):
-                raise InputError(f"{where}: warnings[{i}] must be an object with code and message; {_REWRITE}")
+            if (
+                not isinstance(w, dict)
+                or not isinstance(w.get("code"), str)
+                or not isinstance(w.get("message"), str)
+            ):
+                raise InputError(
+                    f"{where}: warnings[{i}] must be an object with code and message; {_REWRITE}"
+                )
             warns.append(Notice(w["code"], w["message"], w.get("region")))
-        dicts = {k: m.get(k) if isinstance(m.get(k), dict) else None
-                 for k in ("comparison", "verification", "machining", "outline", "segmentation")}
-        known = {"format", "version", "generator", "units", "input", "fit", "surface_area_mm2", "regions",
-                 "warnings", "classification", "domain_uv", "options", "timings_s", *dicts}
+        dicts = {
+            k: m.get(k) if isinstance(m.get(k), dict) else None
+            for k in ("comparison", "verification", "machining", "outline", "segmentation")
+        }
+        known = {
+            "format",
+            "version",
+            "generator",
+            "units",
+            "input",
+            "fit",
+            "surface_area_mm2",
+            "regions",
+            "warnings",
+            "classification",
+            "domain_uv",
+            "options",
+            "timings_s",
+            *dicts,
+        }
         area = m.get("surface_area_mm2")
         return cls(
             input=m.get("input") if isinstance(m.get("input"), dict) else {},

@@ -38,18 +38,27 @@ def points_table(res):
     kind = pa.DictionaryArray.from_arrays(pa.array(np.asarray(res.kinds, np.int32)), pa.array(KINDS))
     if seg is not None:
         region = pa.DictionaryArray.from_arrays(
-            pa.array(np.asarray(seg.point_region, np.int32)), pa.array([r.id for r in seg.regions], pa.string()))
+            pa.array(np.asarray(seg.point_region, np.int32)),
+            pa.array([r.id for r in seg.regions], pa.string()),
+        )
     else:
         region = pa.DictionaryArray.from_arrays(pa.array(np.zeros(len(p), np.int32)), pa.array([""]))
-    return pa.table({
-        "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
-        "u": res.fit.uv[:, 0], "v": res.fit.uv[:, 1],
-        "K": c.K, "H": c.H,
-        "kind": kind,
-        "region": region,
-        "k1": c.k1, "k2": c.k2,
-        "z_fit": res.fit.z_fit,
-    })
+    return pa.table(
+        {
+            "x": p[:, 0],
+            "y": p[:, 1],
+            "z": p[:, 2],
+            "u": res.fit.uv[:, 0],
+            "v": res.fit.uv[:, 1],
+            "K": c.K,
+            "H": c.H,
+            "kind": kind,
+            "region": region,
+            "k1": c.k1,
+            "k2": c.k2,
+            "z_fit": res.fit.z_fit,
+        }
+    )
 
 
 def write_points_csv(path: Path, table) -> None:
@@ -57,7 +66,6 @@ def write_points_csv(path: Path, table) -> None:
     import pyarrow.csv as pacsv
 
     pacsv.write_csv(table, str(path), pacsv.WriteOptions(quoting_style="none"))
-
 
 
 # ------------------------------------------------------------------------------------------------
@@ -100,23 +108,34 @@ def _read_table(path: Path, columns: Sequence[str] | None = None):
         raise InputError(f"{path}: cannot be read ({exc}); {_REWRITE}") from exc
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
-        raise InputError(f"{path}: line 1: the header lacks column(s) {', '.join(missing)} "
-                         f"(it has {', '.join(header)}); " + _REWRITE)
+        raise InputError(
+            f"{path}: line 1: the header lacks column(s) {', '.join(missing)} "
+            f"(it has {', '.join(header)}); " + _REWRITE
+        )
     wanted = [c for c in (_NUMERIC + _TEXT) if c in header and (columns is None or c in columns)]
     types = {c: pa.float64() for c in wanted if c in _NUMERIC}
     types.update({c: pa.dictionary(pa.int32(), pa.string()) for c in wanted if c in _TEXT})
     try:
-        table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
-            column_types=types, strings_can_be_null=False, include_columns=wanted))
+        table = pacsv.read_csv(
+            path,
+            convert_options=pacsv.ConvertOptions(
+                column_types=types, strings_can_be_null=False, include_columns=wanted
+            ),
+        )
     except (pa.ArrowInvalid, pa.ArrowTypeError, OSError) as exc:
         where = _first_bad_line(path, header, wanted)
-        raise InputError(f"{path}: {where} ({str(exc).splitlines()[0]}); "
-                         + _REWRITE) from exc
+        raise InputError(f"{path}: {where} ({str(exc).splitlines()[0]}); " + _REWRITE) from exc
     if table.num_rows == 0:
         raise InputError(f"{path}: holds no points; " + _REWRITE)
     numeric = {c: table.column(c).to_numpy().astype(float, copy=False) for c in wanted if c in _NUMERIC}
-    text = {c: [(ch.dictionary.to_pylist(), ch.indices.to_numpy(zero_copy_only=False))
-                for ch in table.column(c).chunks] for c in wanted if c in _TEXT}
+    text = {
+        c: [
+            (ch.dictionary.to_pylist(), ch.indices.to_numpy(zero_copy_only=False))
+            for ch in table.column(c).chunks
+        ]
+        for c in wanted
+        if c in _TEXT
+    }
     return numeric, text
 
 
@@ -151,5 +170,3 @@ def read_points_table(path: str | Path, *, columns: Sequence[str] | None = None)
     for name, chunks in text.items():
         out[name] = _decode(chunks, lambda dic: np.asarray(dic, dtype=object))
     return out
-
-

@@ -10,9 +10,11 @@ import pytest
 from freeseg_cad.workpieces import sample_points, workpiece
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _cloud(name: str, size: float, pitch: float, noise: float, seed: int, scattered: bool) -> np.ndarray:
-    return sample_points(workpiece(name, size), pitch_mm=pitch, noise_mm=noise, seed=seed, scattered=scattered)
+    return sample_points(
+        workpiece(name, size), pitch_mm=pitch, noise_mm=noise, seed=seed, scattered=scattered
+    )
 
 
 @pytest.fixture(scope="session")

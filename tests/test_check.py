@@ -22,11 +22,32 @@ REPO = Path(__file__).resolve().parents[1]
 def outdir(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("check")
     cloud = d / "peaks24.txt"
-    np.savetxt(cloud, sample_points(workpiece("peaks", 24.0), pitch_mm=0.6, noise_mm=0.0035, seed=4),
-               fmt="%.6f", header="x y z", comments="")
-    r = subprocess.run([sys.executable, "-m", "freeseg_cad.cli", "segment", str(cloud), "-o", str(d / "out"),
-                        "--no-toolpaths", "--no-report", "--quiet", "--workers", "1"],
-                       capture_output=True, text=True, timeout=900)
+    np.savetxt(
+        cloud,
+        sample_points(workpiece("peaks", 24.0), pitch_mm=0.6, noise_mm=0.0035, seed=4),
+        fmt="%.6f",
+        header="x y z",
+        comments="",
+    )
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "freeseg_cad.cli",
+            "segment",
+            str(cloud),
+            "-o",
+            str(d / "out"),
+            "--no-toolpaths",
+            "--no-report",
+            "--quiet",
+            "--workers",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert r.returncode == 0, r.stderr
     return d / "out"
 
@@ -45,8 +66,12 @@ def test_a_written_outdir_passes(outdir):
 
 
 def test_the_command_line_says_so(outdir):
-    r = subprocess.run([sys.executable, "-m", "freeseg_cad.cli", "check", str(outdir), "--no-geometry"],
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-m", "freeseg_cad.cli", "check", str(outdir), "--no-geometry"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0 and "passes" in r.stdout, r.stdout + r.stderr
 
 

@@ -18,8 +18,13 @@ SAMPLES = ROOT / "models" / "samples"
 
 
 def _freeseg(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "freeseg_cad.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=900)
+    return subprocess.run(
+        [sys.executable, "-m", "freeseg_cad.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=900,
+    )
 
 
 def _check(outdir, *extra):
@@ -34,7 +39,9 @@ def small_run(tmp_path_factory):
     minutes of tool paths, is the benchmark's and the README's)."""
     d = tmp_path_factory.mktemp("e2e")
     cloud, truth = d / "bumps40.txt", d / "bumps40_truth.npz"
-    r = _freeseg("workpiece", "bumps", "-o", cloud, "--size-mm", 40, "--pitch-mm", 0.4, "--seed", 3, "--truth", truth)
+    r = _freeseg(
+        "workpiece", "bumps", "-o", cloud, "--size-mm", 40, "--pitch-mm", 0.4, "--seed", 3, "--truth", truth
+    )
     assert r.returncode == 0, r.stderr
     out = d / "out"
     r = _freeseg("segment", cloud, "-o", out)
@@ -55,8 +62,15 @@ def test_outdir_layout_and_manifest(small_run):
     for reg in m["regions"]:
         assert (out / reg["step"]).is_file()
         assert reg["kind"] in ("convex", "concave", "saddle")
-        assert set(reg["cam"]) >= {"tool_type", "tool_diameter_mm", "spindle_rpm", "feed_mm_min", "stepover_mm",
-                                   "scallop_height_mm", "depth_of_cut_mm"}
+        assert set(reg["cam"]) >= {
+            "tool_type",
+            "tool_diameter_mm",
+            "spindle_rpm",
+            "feed_mm_min",
+            "stepover_mm",
+            "scallop_height_mm",
+            "depth_of_cut_mm",
+        }
         # every region gets a path: a sliver narrower than the step-over between two passes gets one through
         # its middle (docs/cam.md, "Slivers")
         assert reg["toolpath"]["length_mm"] > 0 and reg["toolpath"]["cutting_mm"] > 0, reg["id"]
@@ -96,10 +110,28 @@ def test_classification_of_the_shipped_paper_sample(tmp_path):
 
 def test_no_toolpaths_and_refusal_of_a_non_empty_outdir(tmp_path):
     out = tmp_path / "o"
-    code = ("import sys\nfrom freeseg_cad.cli import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n"
-            "    assert not e.code, e.code\nprint('cadquery imported:', 'cadquery' in sys.modules)")
-    r = subprocess.run([sys.executable, "-c", code, "segment", str(SAMPLES / "bumps_1mm.txt"), "-o", str(out),
-                        "--no-toolpaths", "--no-report", "--quiet"], capture_output=True, text=True, timeout=900)
+    code = (
+        "import sys\nfrom freeseg_cad.cli import main\ntry:\n    main(sys.argv[1:])\n"
+        "except SystemExit as e:\n"
+        "    assert not e.code, e.code\nprint('cadquery imported:', 'cadquery' in sys.modules)"
+    )
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            code,
+            "segment",
+            str(SAMPLES / "bumps_1mm.txt"),
+            "-o",
+            str(out),
+            "--no-toolpaths",
+            "--no-report",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert r.returncode == 0, r.stderr
     # nothing from the kernel on stdout (OpenCascade's STEP statistics are silenced), and no cadquery
     # import on the command line's path (~1.5 s)

@@ -139,7 +139,8 @@ def test_inline_and_pool_give_the_same_outdir(tmp_path, cloud):
 
 def test_a_killed_worker_is_exit_1_naming_the_stage(tmp_path, cloud):
     script = (
-        "import sys\nimport crashjob\nimport freeseg_cad.occ.files as files\nfiles.step_texts = crashjob.crash\n"
+        "import sys\nimport crashjob\nimport freeseg_cad.occ.files as files\n"
+        "files.step_texts = crashjob.crash\n"
         "from freeseg_cad.cli import main\nsys.exit(main(sys.argv[1:]))\n"
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), str(HELPERS)]))

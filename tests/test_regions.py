@@ -174,7 +174,7 @@ def test_areas_agree_with_opencascade():
 
 
 def test_outdir_passes_the_project_checker(tmp_path):
-    """Write the regions the way docs/format.md lays out OUTDIR: the checker's region and tiling checks pass."""
+    """Regions written the way docs/format.md lays out OUTDIR pass the checker's region and tiling checks."""
     name, surf, uv, kinds, k1 = _workpiece_case("paper")
     # a coarser cloud: fewer boundary edges, so the checker's BRepGProp areas take seconds, not tens
     keep = (np.round(uv / (100 / 90)) % 2 == 0).all(axis=1)

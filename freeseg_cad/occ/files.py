@@ -61,11 +61,21 @@ def step_texts(
     from . import quiet_kernel
 
     with quiet_kernel():
-        return _step_texts(surface, partition, names, colours, regions=regions, assembly=assembly,
-                           solid_colour=solid_colour, faces=faces)
+        return _step_texts(
+            surface,
+            partition,
+            names,
+            colours,
+            regions=regions,
+            assembly=assembly,
+            solid_colour=solid_colour,
+            faces=faces,
+        )
 
 
-def _step_texts(surface, partition, names, colours, *, regions, assembly, solid_colour, faces) -> dict[str, str]:
+def _step_texts(
+    surface, partition, names, colours, *, regions, assembly, solid_colour, faces
+) -> dict[str, str]:
     from ..constants import SOLID_COLOUR
     from .step import write_assembly_step, write_region_step
     from .trim import build_trimmed_faces
