@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -149,49 +148,27 @@ def read_cloud(path: str | Path) -> PointCloud:
 
 
 # -- .npy ----------------------------------------------------------------------------------------
+_NPY_HINT = "save it with numpy.save(path, points) where points is (n, 3) float"
+
+
 def _read_npy(data: bytes, name: str) -> np.ndarray:
-    """An (n, >=3) numeric array, or a 1D structured array with fields x, y, z."""
-    fmt = np.lib.format
-    hint = "save it with numpy.save(path, points) where points is (n, 3) float"
+    """An (n, >=3) numeric array, or a 1D structured array with fields x, y, z; numpy reads the file
+    (``np.load(allow_pickle=False)``: Python objects are refused, never unpickled)."""
     if not data.startswith(b"\x93NUMPY"):
-        raise InputError(f"{name}: not a .npy file (no NUMPY magic; an .npz or text renamed?); {hint}")
-    f = io.BytesIO(data)
+        raise InputError(f"{name}: not a .npy file (no NUMPY magic; an .npz or text renamed?); {_NPY_HINT}")
     try:
-        version = fmt.read_magic(f)
-        if version == (1, 0):
-            shape, fortran, dtype = fmt.read_array_header_1_0(f)
-        elif version in ((2, 0), (3, 0)):
-            shape, fortran, dtype = fmt.read_array_header_2_0(f)
+        a = np.load(io.BytesIO(data), allow_pickle=False)
+    except Exception as exc:  # ValueError, SyntaxError, tokenize's TokenError, MemoryError (a huge shape)
+        why = _why(exc)
+        if "allow_pickle" in why:
+            what = ".npy holds Python objects, which are not read (unsafe)"
+        elif why.startswith("EOF: reading array data") or isinstance(exc, MemoryError):
+            what = f".npy is truncated: its header promises more data than the file holds ({why})"
         else:
-            raise ValueError(f"unsupported .npy version {version}")
-    except Exception as exc:  # numpy raises ValueError / SyntaxError / EOFError on garbage
-        raise InputError(f"{name}: not a valid .npy array ({exc}); {hint}") from exc
-    if dtype.hasobject:
-        raise InputError(f"{name}: .npy holds Python objects, which are not read (unsafe); {hint}")
-    count = math.prod(shape)
-    need = count * dtype.itemsize
-    have = len(data) - f.tell()
-    if need > have:
-        raise InputError(
-            f"{name}: .npy is truncated: shape {shape} needs {need} bytes of data, the file has {have}"
-        )
-    try:
-        flat = np.frombuffer(data, dtype=dtype, count=count, offset=f.tell())
-        a = flat.reshape(shape, order="F" if fortran else "C")
-    except (ValueError, TypeError) as exc:
-        raise InputError(
-            f"{name}: .npy data cannot be read as shape {shape} of {dtype} ({exc}); {hint}"
-        ) from exc
+            what = f"not a valid .npy array ({why})"
+        raise InputError(f"{name}: {what}; {_NPY_HINT}") from exc
     if a.dtype.names is not None:
-        names = [n.lower() for n in a.dtype.names]
-        if a.ndim == 1 and {"x", "y", "z"} <= set(names) and len(set(names)) == len(names):
-            fields = [a[a.dtype.names[names.index(c)]] for c in "xyz"]
-            if all(f.ndim == 1 and f.dtype.kind in "iuf" for f in fields):
-                with np.errstate(invalid="ignore"):  # signalling NaNs: validated later
-                    return np.column_stack([f.astype(float) for f in fields])
-            kinds = ", ".join(str(a.dtype.fields[a.dtype.names[names.index(c)]][0]) for c in "xyz")
-            raise InputError(f"{name}: .npy fields x, y, z are {kinds}, not real numbers; {hint}")
-        raise InputError(f"{name}: .npy holds a record array with fields {a.dtype.names}; {hint}")
+        return _npy_fields(a, name)
     if a.ndim == 2 and a.shape[0] == 3 and a.shape[1] > 3 and a.dtype.kind in "iuf":
         raise InputError(
             f"{name}: .npy holds shape {a.shape}: transposed? expected (n, 3) rows x y z; save points.T"
@@ -202,6 +179,25 @@ def _read_npy(data: bytes, name: str) -> np.ndarray:
         )
     with np.errstate(invalid="ignore"):  # float32 signalling NaNs warn on the cast: validated later
         return np.ascontiguousarray(a[:, :3], dtype=float)
+
+
+def _npy_fields(a: np.ndarray, name: str) -> np.ndarray:
+    """The x, y, z fields (any case) of a 1D record array as (n, 3) float."""
+    names = [n.lower() for n in a.dtype.names]
+    if not (a.ndim == 1 and {"x", "y", "z"} <= set(names) and len(set(names)) == len(names)):
+        raise InputError(f"{name}: .npy holds a record array with fields {a.dtype.names}; {_NPY_HINT}")
+    fields = [a[a.dtype.names[names.index(c)]] for c in "xyz"]
+    if not all(f.ndim == 1 and f.dtype.kind in "iuf" for f in fields):
+        kinds = ", ".join(str(f.dtype) for f in fields)
+        raise InputError(f"{name}: .npy fields x, y, z are {kinds}, not real numbers; {_NPY_HINT}")
+    with np.errstate(invalid="ignore"):  # signalling NaNs: validated later
+        return np.column_stack([f.astype(float) for f in fields])
+
+
+def _why(exc: BaseException) -> str:
+    """A library exception's text on one line (at most 200 characters)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text[:200]
 
 
 # -- .ply ----------------------------------------------------------------------------------------

@@ -226,6 +226,18 @@ def test_npy_detected_by_magic(tmp_path, pts):
     check_read(write(tmp_path, "cloud.dat", npy_bytes(pts)), pts)
 
 
+@pytest.mark.parametrize("dtype", ["<f8", ">f8", "<f4", ">i4"])
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_npy_round_trip_is_exact(tmp_path, pts, dtype, order):
+    """np.save then read_cloud gives the saved values exactly, as C-ordered float64."""
+    a = np.asarray(pts * (1000 if "i" in dtype else 1), dtype=dtype, order=order)
+    path = tmp_path / "saved.npy"
+    np.save(path, a)
+    c = read_cloud(path)
+    assert c.points.dtype == np.float64 and c.points.flags.c_contiguous
+    np.testing.assert_array_equal(c.points, a.astype(float))
+
+
 def test_from_array(pts):
     c = PointCloud.from_array(np.column_stack([pts, np.ones(len(pts))]), name="mem")
     np.testing.assert_array_equal(c.points, pts)
@@ -518,7 +530,28 @@ def _npy_cases(p):
             npy_bytes(np.zeros(30, [("a", "f8"), ("b", "f8")])),
             r"record array with fields",
         ),
-        "truncated": (npy_bytes(p)[:-9], rf"truncated: shape \({len(p)}, 3\) needs {24 * len(p)} bytes"),
+        "truncated": (
+            npy_bytes(p)[:-9],
+            rf"\.npy is truncated: .*expected {24 * len(p)} bytes got {24 * len(p) - 9}\); save it with",
+        ),
+        "header_cut": (npy_bytes(p)[:30], r"\.npy is truncated|not a valid \.npy array"),
+        "huge_shape": (
+            b"\x93NUMPY\x01\x00v\x00"
+            + b"{'descr': '<f8', 'fortran_order': False, 'shape': (100000000000, 3), }".ljust(117)
+            + b"\n",
+            r"\.npy is truncated: its header promises more data than the file holds",
+        ),
+        "object_records": (
+            npy_bytes(
+                np.array([("a", 1.0, 2.0)] * 30, [("x", "O"), ("y", "f8"), ("z", "f8")]), allow_pickle=True
+            ),
+            r"holds Python objects, which are not read \(unsafe\)",
+        ),
+        "string_fields": (
+            npy_bytes(np.zeros(30, [("x", "U2"), ("y", "f8"), ("z", "f8")])),
+            r"\.npy fields x, y, z are <U2, float64, float64, not real numbers",
+        ),
+        "version_9": (b"\x93NUMPY\x09\x00" + npy_bytes(p)[8:], r"not a valid \.npy array \(.*version"),
         "npz": (z.getvalue(), r"not a \.npy file \(no NUMPY magic"),
         "text": (b"1 2 3\n", r"not a \.npy file"),
         "bad_header": (b"\x93NUMPY\x01\x00\x10\x00{'descr': '<f8',  }\n", r"not a valid \.npy array"),
