@@ -3,10 +3,11 @@ optional header, extra columns such as RGB ignored), ``.csv``, ``.xyz``, ``.ply`
 binary) and ``.npy``.
 
 Every fault is one :class:`~freeseg_cad.errors.InputError` whose message names the file, the
-line where there is one, what is wrong and what to do. The fast path is pandas' C parser (1e6
-``x y z`` lines in ~0.3 s here). When it fails, or pads a short row with NaN, a line-by-line
-parser in Python takes over: it is the reference grammar (:data:`_NUM`), names the first bad line,
-or returns the same array when pandas merely disagreed about a token.
+line where there is one, what is wrong and what to do; a library's exception is wrapped ``from``
+it. ``.npy`` is read by ``numpy.load(allow_pickle=False)``, a PLY header by trimesh. Text goes
+through pandas' C parser; when it fails, or pads a short row with NaN, a line-by-line parser in
+Python takes over: it is the reference grammar (:data:`_NUM`), names the first bad line, or
+returns the same array when pandas merely disagreed about a token.
 
 Text details
 ------------
@@ -201,83 +202,36 @@ def _why(exc: BaseException) -> str:
 
 
 # -- .ply ----------------------------------------------------------------------------------------
-_PLY_TYPES = {
-    "char": "i1",
-    "uchar": "u1",
-    "short": "i2",
-    "ushort": "u2",
-    "int": "i4",
-    "uint": "u4",
-    "float": "f4",
-    "double": "f8",
-    "int8": "i1",
-    "uint8": "u1",
-    "int16": "i2",
-    "uint16": "u2",
-    "int32": "i4",
-    "uint32": "u4",
-    "float32": "f4",
-    "float64": "f8",
-}
 _PLY_FORMATS = ("ascii", "binary_little_endian", "binary_big_endian")
+_PLY_HINT = "export the cloud as PLY vertices (x, y, z) or as x y z text"
+_PLY_COMMENT = re.compile(r"(comment|obj_info)(\s.*)?")
+_PLY_FORMAT = re.compile(rf"format\s+({'|'.join(_PLY_FORMATS)})\s+\S+")
+#: The header lines after the format line that are not comments (trimesh's parser skips or misreads others).
+_PLY_DECL = re.compile(r"element\s+\S+\s+\d+|property\s+(list\s+\S+\s+)?\S+\s+\S+")
+_PLY_SYNTAX = {
+    "element": "is a malformed element line (expected 'element NAME COUNT')",
+    "property": "is a malformed property line "
+    "(expected 'property TYPE NAME' or 'property list COUNT_TYPE TYPE NAME')",
+    "": "is not a PLY header line (expected 'element ...', 'property ...' or 'comment ...')",
+}
 
 
 def _read_ply(data: bytes, name: str):
-    """The vertex element's x, y, z; ``(points (n, 3), line numbers or None)``."""
-    m = re.search(rb"^end_header[ \t]*(\r\n|\r|\n|$)", data[: 1 << 20], re.MULTILINE)
-    if not data.startswith(b"ply") or m is None:
-        raise InputError(
-            f"{name}: line 1: not a PLY file (no 'ply' magic or no end_header line); "
-            "export the cloud as PLY vertices or x y z text"
-        )
-    header = _EOL.split(data[: m.start()].decode("latin-1"))
-    if header and header[-1] == "":
-        header.pop()
+    """The vertex element's x, y, z; ``(points (n, 3), line numbers or None)``.
+
+    trimesh parses the header (:func:`_ply_elements`); a binary vertex block is read with the dtype
+    trimesh builds from it, an ASCII one by the text reader (pandas, with the line of every fault;
+    trimesh's ASCII reader is much slower and passes over bad tokens). Elements after the vertices
+    (faces, edges) are not read, so a mesh of triangles and quads or trailing bytes are no fault.
+    """
+    header, body_at = _ply_head(data, name)
     end_line = len(header) + 1
-    body = data[m.end() :]
-    fmt, elements = None, []
-    for i, line in enumerate(header, 1):
-        tok = line.split()
-        if i == 1:
-            if tok != ["ply"]:
-                raise InputError(f"{name}: line 1: {line.strip()!r} where a PLY file starts with 'ply'")
-            continue
-        if not tok or tok[0] in ("comment", "obj_info"):
-            continue
-
-        def bad(what: str, i=i, line=line) -> InputError:
-            return InputError(f"{name}: line {i}: {what} in the PLY header ({line.strip()[:80]!r})")
-
-        if tok[0] == "format":
-            if len(tok) < 2 or tok[1] not in _PLY_FORMATS:
-                raise bad(f"unknown format (expected one of {', '.join(_PLY_FORMATS)})")
-            fmt = tok[1]
-        elif tok[0] == "element":
-            if len(tok) != 3 or not tok[2].isdigit():
-                raise bad("a malformed element line (expected 'element NAME COUNT')")
-            elements.append((tok[1], int(tok[2]), []))
-        elif tok[0] == "property":
-            if not elements:
-                raise bad("a property before any element")
-            props = elements[-1][2]
-            if len(tok) == 5 and tok[1] == "list" and tok[2] in _PLY_TYPES and tok[3] in _PLY_TYPES:
-                props.append((tok[4], None))
-            elif len(tok) == 3 and tok[1] in _PLY_TYPES:
-                props.append((tok[2], _PLY_TYPES[tok[1]]))
-            else:
-                raise bad("a malformed property line (expected 'property TYPE NAME' with a PLY type)")
-        else:
-            raise bad(f"unknown keyword {tok[0]!r}")
-    if fmt is None:
-        raise InputError(f"{name}: the PLY header has no format line; expected 'format ascii 1.0' or binary")
-    if not elements or elements[0][0] != "vertex":
-        raise InputError(f"{name}: PLY has no leading 'vertex' element; export the cloud as vertices")
-    _, count, props = elements[0]
-    names = [n for n, _ in props]
-    if not {"x", "y", "z"} <= set(names) or any(t is None for _, t in props) or len(set(names)) != len(names):
-        raise InputError(f"{name}: PLY vertex element needs distinct scalar x, y, z properties (has {names})")
+    elements, ascii_body = _ply_elements(header, name)
+    count, props = elements["vertex"]["length"], elements["vertex"]["properties"]
+    names = list(props)
+    body = data[body_at:]
     cols = [names.index(c) for c in "xyz"]
-    if fmt == "ascii":
+    if ascii_body:
         if count == 0:
             return np.zeros((0, 3)), None
         a, lines, _ = _parse_table(
@@ -289,18 +243,107 @@ def _read_ply(data: bytes, name: str):
                 f"{len(names)} vertex properties ({' '.join(names)})"
             )
         if a.shape[0] < count:
-            raise InputError(f"{name}: PLY promises {count} vertices, holds {a.shape[0]} (truncated?)")
+            raise InputError(
+                f"{name}: PLY promises {count} vertices, holds {a.shape[0]}: truncated; export the file again"
+            )
         return np.ascontiguousarray(a[:, cols]), lines
-    order = "<" if fmt == "binary_little_endian" else ">"
-    dt = np.dtype([(f"f{k}", order + t) for k, (_, t) in enumerate(props)])
+    dt = np.dtype([(f"f{k}", t) for k, t in enumerate(props.values())])  # trimesh's '<f4', '>f8', ...
     if len(body) < dt.itemsize * count:
         raise InputError(
             f"{name}: PLY promises {count} vertices ({dt.itemsize * count} bytes) but holds "
-            f"{len(body)} bytes after the header: truncated"
+            f"{len(body)} bytes after the header: truncated; export the file again"
         )
     v = np.frombuffer(body, dtype=dt, count=count)
     with np.errstate(invalid="ignore"):  # signalling NaNs: validated later
         return np.column_stack([v[f"f{k}"].astype(float) for k in cols]), None
+
+
+def _ply_head(data: bytes, name: str) -> tuple[list[str], int]:
+    """``(header lines before end_header, byte offset of the body)``; the header is read as Latin-1."""
+    m = re.search(rb"(?:^|(?<=\r))end_header[ \t]*(\r\n|\r|\n|$)", data[: 1 << 20], re.MULTILINE)
+    if not data.startswith(b"ply") or m is None:
+        raise InputError(
+            f"{name}: line 1: not a PLY file (no 'ply' magic or no end_header line); {_PLY_HINT}"
+        )
+    header = _EOL.split(data[: m.start()].decode("latin-1"))
+    if header and header[-1] == "":
+        header.pop()
+    if header[0].strip() != "ply":
+        raise InputError(
+            f"{name}: line 1: {header[0].strip()[:80]!r} where a PLY file starts with 'ply'; {_PLY_HINT}"
+        )
+    return header, m.end()
+
+
+def _ply_elements(header: list[str], name: str) -> tuple[dict, bool]:
+    """trimesh's reading of the header: ``(elements, ascii)``, the vertex element first with scalar,
+    distinct x, y, z. ``elements[k]`` is ``{"length": count, "properties": {name: dtype string}}``.
+
+    trimesh's parser (``trimesh.exchange.ply._parse_header``: private, the same from trimesh 3 to 5)
+    skips lines it does not know, takes line 2 for the format whatever it says, stops at any line
+    holding the word ``end_header`` (a comment too) and folds a repeated name into one, all silently.
+    So it is handed 'ply', the format line and the element and property lines, each checked first
+    (:data:`_PLY_FORMAT`, :data:`_PLY_DECL`), and what it returns is checked against those lines.
+    Comments (anywhere, any text, Latin-1) and blank lines are skipped.
+    """
+    from trimesh.exchange import ply as trimesh_ply
+
+    parse = trimesh_ply._parse_header  # outside the try: a trimesh without it is our failure, not the file's
+    decl = [
+        (i, s.strip()) for i, s in enumerate(header, 1) if s.strip() and not _PLY_COMMENT.fullmatch(s.strip())
+    ]
+    if len(decl) < 2 or not _PLY_FORMAT.fullmatch(decl[1][1]):
+        i, s = decl[1] if len(decl) > 1 else (len(header) + 1, "end_header")
+        expected = f"'format F 1.0' with F one of {', '.join(_PLY_FORMATS)}"
+        raise _ply_line_error(
+            name, i, s, f"is not the format line that must follow 'ply' (expected {expected})"
+        )
+    for i, s in decl[2:]:
+        if not _PLY_DECL.fullmatch(s):
+            raise _ply_line_error(name, i, s, _PLY_SYNTAX.get(s.split()[0], _PLY_SYNTAX[""]))
+    text = "".join(s + "\n" for _, s in decl) + "end_header\n"
+    stream = io.BytesIO(text.encode("utf-8"))
+    try:
+        parsed = parse(stream)
+    except Exception as exc:  # ValueError, KeyError (an unknown type), IndexError
+        i, s = decl[min(text.count("\n", 0, stream.tell()), len(decl)) - 1]
+        why = f"unknown type {exc.args[0]!r}" if isinstance(exc, KeyError) else _why(exc)
+        raise _ply_line_error(name, i, s, f"is a PLY header line trimesh cannot read ({why})") from exc
+    elements, ascii_body = parsed[:2]  # (elements, is_ascii, texture file name)
+    if stream.tell() != len(text):  # e.g. 'element end_header 3'
+        i, s = decl[text.count("\n", 0, stream.tell()) - 1]
+        raise _ply_line_error(name, i, s, "ends the PLY header early (it holds the word end_header)")
+    _check_ply_vertex(elements, decl, name)
+    return elements, ascii_body
+
+
+def _check_ply_vertex(elements: dict, lines: list[tuple[int, str]], name: str) -> None:
+    """The vertex element leads, no name is declared twice, and x, y, z are scalars."""
+    if not elements or next(iter(elements)) != "vertex":
+        raise InputError(f"{name}: PLY has no leading 'vertex' element; export the cloud as vertices")
+    decl = [(i, s.split()) for i, s in lines[2:]]
+    starts = [k for k, (_, tok) in enumerate(decl) if tok[0] == "element"] + [len(decl)]
+    names = [tok[-1] for _, tok in decl[1 : starts[1]]]  # the vertex element's properties
+    seen: set[tuple[str, str]] = set()
+    for i, tok in decl[: starts[1]] + [decl[k] for k in starts[1:-1]]:  # vertex lines, other elements
+        key = (tok[0], tok[1] if tok[0] == "element" else tok[-1])
+        if key in seen:
+            raise _ply_line_error(name, i, " ".join(tok), f"declares {key[0]} {key[1]!r} a second time")
+        seen.add(key)
+    props = elements["vertex"]["properties"]
+    if list(props) != names or len(elements) != len(starts) - 1:  # a line trimesh read otherwise
+        raise InputError(
+            f"{name}: the PLY header's vertex properties {names} are not what trimesh read "
+            f"({list(props)}); {_PLY_HINT}"
+        )
+    if not {"x", "y", "z"} <= set(names) or any("$LIST" in t for t in props.values()):
+        raise InputError(
+            f"{name}: PLY vertex element needs distinct scalar x, y, z properties (has {names}); {_PLY_HINT}"
+        )
+
+
+def _ply_line_error(name: str, line: int, text: str, what: str) -> InputError:
+    return InputError(f"{name}: line {line}: {text[:80]!r} {what}; {_PLY_HINT}")
 
 
 # -- text ----------------------------------------------------------------------------------------
@@ -498,7 +541,7 @@ _WINDOWS_NAN_TOKEN = re.compile(r"[+-]?\d*\.#\S*")
 
 def _windows_nan(data: bytes) -> bool:
     """True if a ``#`` follows a point, as in ``-1.#IND``, ``1.#QNAN``, ``1.#INF`` or ``1.#QO`` (old
-    MSVC output for NaN and inf, which pandas would read as ``-1.`` and a comment). ~30 ms at 1e6 lines."""
+    MSVC output for NaN and inf, which pandas would read as ``-1.`` and a comment); one vectorised pass."""
     b = np.frombuffer(data, dtype=np.uint8)
     at = np.flatnonzero(b[1:] == 35)
     return bool(at.size) and bool((b[at] == 46).any())

@@ -196,6 +196,87 @@ def test_ply_detected_by_magic(tmp_path, pts):
     check_read(write(tmp_path, "scan.txt", ply_bytes(pts, "binary_little_endian")), pts)
 
 
+@pytest.mark.parametrize("encoding", ["binary", "ascii"])
+@pytest.mark.parametrize("kind", ["points", "mesh"])
+def test_ply_written_by_trimesh(tmp_path, pts, encoding, kind):
+    """trimesh's own PLY export reads back as its vertices, in order: a point cloud with RGBA
+    colours, and a mesh with vertex normals and a face element after the vertices."""
+    import trimesh
+    from scipy.spatial import Delaunay
+
+    if kind == "points":
+        geom = trimesh.PointCloud(pts, colors=np.tile([10, 200, 30, 255], (len(pts), 1)).astype(np.uint8))
+    else:
+        geom = trimesh.Trimesh(pts, Delaunay(pts[:, :2]).simplices, process=False)
+    data = trimesh.exchange.ply.export_ply(geom, encoding=encoding, vertex_normal=kind == "mesh")
+    assert (b"element face" in data) == (kind == "mesh")
+    c = check_read(write(tmp_path, f"{kind}_{encoding}.ply", data), pts)
+    as_written = pts.astype(np.float32)  # trimesh writes float32 vertices
+    if encoding == "binary":
+        np.testing.assert_array_equal(c.points, as_written)
+        again = trimesh.load(io.BytesIO(data), file_type="ply", process=False)
+        np.testing.assert_array_equal(c.points, np.asarray(again.vertices, dtype=float))
+    else:  # decimal text with enough digits to give the float32 values back
+        np.testing.assert_array_equal(c.points.astype(np.float32), as_written)
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        "comment_before_format",
+        "end_header_in_comment",
+        "latin1_comment",
+        "blank_lines",
+        "cr_line_ends",
+        "crlf_ascii",
+        "obj_info",
+        "wide_types",
+    ],
+)
+def test_ply_headers_trimesh_alone_would_misread_are_read_right(tmp_path, pts, case):
+    """Valid headers that trimesh's own parser misreads (the format taken from line 2, a comment
+    holding the word end_header ending the header, Latin-1 text refused, a blank line) are read as
+    the PLY format says; trimesh's wider type table (int64, float16) is used."""
+    le = ply_bytes(pts, "binary_little_endian")
+    head, body = le[: le.index(b"end_header\n")], le[le.index(b"end_header\n") + 11 :]
+    if case == "comment_before_format":
+        data = head.replace(b"ply\n", b"ply\ncomment written by a scanner\n", 1) + b"end_header\n" + body
+    elif case == "end_header_in_comment":
+        data = head + b"comment end_header follows\nend_header\n" + body
+    elif case == "latin1_comment":
+        data = head + "comment Meßmaschine, Höhe über Tisch\n".encode("latin-1") + b"end_header\n" + body
+    elif case == "blank_lines":
+        data = head.replace(b"\nelement", b"\n\n  \nelement") + b"end_header\n" + body
+    elif case == "cr_line_ends":
+        data = ply_bytes(pts, "ascii").replace(b"\n", b"\r")  # old Mac line ends (ASCII: no ambiguity)
+    elif case == "crlf_ascii":
+        data = ply_bytes(pts, "ascii").replace(b"\n", b"\r\n")
+    elif case == "obj_info":
+        data = head + b"obj_info scanner 7; probe 3.5 um\nend_header\n" + body
+    else:
+        rec = np.zeros(len(pts), [("id", "<i8"), ("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("q", "<f2")])
+        rec["id"], rec["x"], rec["y"], rec["z"] = np.arange(len(pts)), *pts.T
+        data = (
+            f"ply\nformat binary_little_endian 1.0\nelement vertex {len(pts)}\nproperty int64 id\n"
+            "property double x\nproperty double y\nproperty double z\nproperty float16 q\nend_header\n"
+        ).encode() + rec.tobytes()
+    c = check_read(write(tmp_path, "ok.ply", data), pts)
+    if case == "wide_types":
+        np.testing.assert_array_equal(c.points, pts)
+
+
+def test_ply_binary_mesh_of_triangles_and_quads(tmp_path, pts):
+    """Faces of mixed sizes after the vertices (which trimesh's own loader refuses) and trailing
+    bytes are no fault: only the vertex element is read."""
+    faces = b"".join(
+        np.array([k], "u1").tobytes() + np.arange(k, dtype="<i4").tobytes() for k in (3, 4, 3, 4, 4)
+    )
+    data = ply_bytes(
+        pts, "binary_little_endian", tail_elements="element face 5\nproperty list uchar int vertex_indices\n"
+    )
+    check_read(write(tmp_path, "mixed.ply", data + faces + b"\n"), pts)
+
+
 # -- .npy -----------------------------------------------------------------------------------------
 def npy_bytes(a, **kw) -> bytes:
     b = io.BytesIO()
@@ -440,27 +521,34 @@ def _ply_cases(p):
             b"ply\nformat ascii 1.0\nelement vertex 3\n",
             r"line 1: not a PLY file .*no end_header",
         ),
-        "bad_format": (b"ply\nformat utf8 1.0\nelement vertex 3\nend_header\n", r"line 2: unknown format"),
-        "no_format": (b"ply\nelement vertex 3\nproperty float x\nend_header\n", r"has no format line"),
+        "bad_format": (
+            b"ply\nformat utf8 1.0\nelement vertex 3\nend_header\n",
+            r"line 2: 'format utf8 1\.0' is not the format line .*\(expected 'format F 1\.0' with F one of",
+        ),
+        "no_format": (
+            b"ply\nelement vertex 3\nproperty float x\nend_header\n",
+            r"line 2: 'element vertex 3' is not the format line that must follow 'ply'",
+        ),
+        "nothing_after_magic": (b"ply\nend_header\n", r"line 2: 'end_header' is not the format line"),
         "bad_element": (
             b"ply\nformat ascii 1.0\nelement vertex many\nend_header\n",
-            r"line 3: a malformed element",
+            r"line 3: 'element vertex many' is a malformed element line \(expected 'element NAME COUNT'\)",
         ),
         "bad_property": (
             b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float\nend_header\n",
-            r"line 4: a malformed property line",
+            r"line 4: 'property float' is a malformed property line \(expected 'property TYPE NAME'",
         ),
         "bad_type": (
             b"ply\nformat ascii 1.0\nelement vertex 3\nproperty quad x\nend_header\n",
-            r"line 4: a malformed property line",
+            r"line 4: 'property quad x' is a PLY header line trimesh cannot read \(unknown type 'quad'\)",
         ),
         "property_first": (
             b"ply\nformat ascii 1.0\nproperty float x\nend_header\n",
-            r"line 3: a property before",
+            r"line 3: 'property float x' is a PLY header line trimesh cannot read \(Property defined before",
         ),
         "unknown_keyword": (
             b"ply\nformat ascii 1.0\nvertices 3\nend_header\n",
-            r"line 3: unknown keyword 'vertices'",
+            r"line 3: 'vertices 3' is not a PLY header line",
         ),
         "faces_first": (
             b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int i\nend_header\n3 0 1 2\n",
@@ -474,6 +562,42 @@ def _ply_cases(p):
             b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\n"
             b"property float y\nproperty float z\nproperty list uchar int n\nend_header\n",
             r"needs distinct scalar x, y, z",
+        ),
+        "typo_keyword": (  # trimesh skips the line: z would be missing, or the columns shifted
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+            b"propery float z\nend_header\n" + bytes(36),
+            r"line 6: 'propery float z' is not a PLY header line",
+        ),
+        "short_property": (  # trimesh skips 'property float': the binary rows would be misaligned
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float\nproperty float x\n"
+            b"property float y\nproperty float z\nend_header\n" + bytes(48),
+            r"line 4: 'property float' is a malformed property line",
+        ),
+        "repeated_property": (  # trimesh folds the two x into one: 12-byte rows read from 16-byte ones
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float x\n"
+            b"property float y\nproperty float z\nend_header\n" + bytes(48),
+            r"line 5: 'property float x' declares property 'x' a second time",
+        ),
+        "repeated_element": (
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\n"
+            b"element vertex 1\nproperty float w\nend_header\n1 2 3\n4\n",
+            r"line 7: 'element vertex 1' declares element 'vertex' a second time",
+        ),
+        "negative_count": (
+            b"ply\nformat ascii 1.0\nelement vertex -2\nproperty float x\nend_header\n",
+            r"line 3: 'element vertex -2' is a malformed element line",
+        ),
+        "second_format": (
+            b"ply\nformat ascii 1.0\nelement vertex 1\nformat binary_big_endian 1.0\nend_header\n",
+            r"line 4: 'format binary_big_endian 1\.0' is not a PLY header line",
+        ),
+        "element_named_end_header": (
+            b"ply\nformat ascii 1.0\nelement end_header 3\nproperty float x\nend_header\n",
+            r"line 3: 'element end_header 3' ends the PLY header early",
+        ),
+        "ply_and_more": (
+            b"ply x\nformat ascii 1.0\nend_header\n",
+            r"line 1: 'ply x' where a PLY file starts",
         ),
         "ascii_word": (
             head + body.replace(b"\n", b"\nfoo 1 2\n", 1),
@@ -489,7 +613,7 @@ def _ply_cases(p):
         ),
         "ascii_truncated": (
             head + b"\n".join(body.split(b"\n")[:20]) + b"\n",
-            rf"PLY promises {len(p)} vertices, holds 20",
+            rf"PLY promises {len(p)} vertices, holds 20: truncated; export the file again",
         ),
         "ascii_nan": (head + body.replace(b"\n", b"\n1 2 nan\n", 1), r"line 10: NaN in the coordinates"),
         "binary_truncated": (
