@@ -217,7 +217,23 @@ def ply_file(draw):
             draw(st.integers(1, len(lines))),
             draw(
                 st.sampled_from(
-                    ["comment hi", "obj_info x", "", "element", "property", "property float", "junk 1 2"]
+                    [
+                        "comment hi",
+                        "obj_info x",
+                        "",
+                        "element",
+                        "property",
+                        "property float",
+                        "junk 1 2",
+                        # lines trimesh's header parser alone would skip or misread
+                        "comment end_header",
+                        "element end_header 2",
+                        "property float x y",
+                        "property float\xa0w",
+                        "format ascii 1.0",
+                        "comment Me\xdfmaschine",
+                        "property int64 id",
+                    ]
                 )
             ),
         )
@@ -247,6 +263,66 @@ def ply_file(draw):
 @given(data=ply_file(), suffix=st.sampled_from([".ply", ".txt"]))
 def test_random_ply(folder, data, suffix):
     outcome(put(folder, "fuzz" + suffix, data))
+
+
+# -- valid PLY in the many shapes exporters write ------------------------------------------------
+#: PLY scalar types and their numpy codes (the PLY 1.0 names, the sized names, and int64/float16 in the wild).
+PLY_SCALARS = dict(
+    char="i1", uchar="u1", short="i2", ushort="u2", int="i4", uint="u4", float="f4", double="f8",
+    int8="i1", uint8="u1", int16="i2", uint16="u2", int32="i4", uint32="u4", float32="f4",
+    float64="f8", int64="i8", float16="f2",
+)  # fmt: skip
+COMMENTS = ["comment scanner 7", "comment end_header is written last", "obj_info probe 3.5 um",
+            "comment Me\xdfmaschine, H\xf6he", "comment", ""]  # fmt: skip
+
+
+@st.composite
+def valid_ply(draw):
+    """A valid PLY (any format, x y z in any order among extra properties of any type, comments and
+    blank lines anywhere after 'ply', CRLF, a face element of triangles and quads after the vertices,
+    trailing bytes) and the points it holds, exactly."""
+    m = draw(st.integers(5, 8))
+    i, j = np.meshgrid(np.arange(m), np.arange(m), indexing="ij")
+    pts = np.column_stack(
+        [i.ravel() * 0.5, j.ravel() * 0.25, (i * j % 5).ravel() * 0.125 - 1.0]
+    )  # exact in f2
+    fmt = draw(st.sampled_from(["ascii", "binary_little_endian", "binary_big_endian"]))
+    real = st.sampled_from(["float", "double", "float32", "float64"])
+    extras = draw(st.lists(st.sampled_from(["red", "nx", "intensity", "id", "w"]), unique=True, max_size=4))
+    props = [(c, draw(real)) for c in "xyz"] + [
+        (e, draw(st.sampled_from(sorted(PLY_SCALARS)))) for e in extras
+    ]
+    props = draw(st.permutations(props))
+    lines = [f"format {fmt} 1.0", f"element vertex {len(pts)}"] + [f"property {t} {n}" for n, t in props]
+    faces = [draw(st.sampled_from([3, 4])) for _ in range(draw(st.integers(0, 3)))]
+    if faces:
+        lines += [f"element face {len(faces)}", "property list uchar int vertex_indices"]
+    for _ in range(draw(st.integers(0, 3))):
+        lines.insert(draw(st.integers(0, len(lines))), draw(st.sampled_from(COMMENTS)))
+    eol = draw(st.sampled_from(["\n", "\r\n"]))
+    head = eol.join(["ply", *lines, "end_header"]).encode("latin-1") + eol.encode()
+    cols = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
+    if fmt == "ascii":
+        rows = [
+            " ".join(repr(float(cols[n][k])) if n in cols else "1" for n, _ in props) for k in range(len(pts))
+        ]
+        rows += [" ".join(map(str, [f] + list(range(f)))) for f in faces]
+        return head + (eol.join(rows) + eol).encode(), pts
+    order = "<" if fmt == "binary_little_endian" else ">"
+    rec = np.zeros(len(pts), [(n, order + PLY_SCALARS[t]) for n, t in props])
+    for n, _ in props:
+        rec[n] = cols.get(n, 1)
+    body = rec.tobytes() + b"".join(bytes([f]) + np.arange(f, dtype=order + "i4").tobytes() for f in faces)
+    return head + body + draw(st.sampled_from([b"", b"\n", bytes(7)])), pts
+
+
+@SETTINGS
+@given(case=valid_ply(), suffix=st.sampled_from([".ply", ".txt"]))
+def test_valid_ply_reads_exactly(folder, case, suffix):
+    data, pts = case
+    res = outcome(put(folder, "valid" + suffix, data))
+    assert isinstance(res, PointCloud), str(res)
+    np.testing.assert_array_equal(res.points, pts)
 
 
 # -- random .npy ---------------------------------------------------------------------------------
