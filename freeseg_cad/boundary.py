@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .pslg import face_loops, ring_area, ring_centroid
+
 __all__ = [
     "VoronoiGraph",
     "Partition",
@@ -49,23 +51,6 @@ def _check_domain(domain) -> tuple[float, float, float, float]:
     if not (np.isfinite([u0, u1, v0, v1]).all() and u1 > u0 and v1 > v0):
         raise ValueError(f"domain must be (u0, u1, v0, v1) with u1 > u0 and v1 > v0, got {domain}")
     return u0, u1, v0, v1
-
-
-def ring_area(ring: np.ndarray) -> float:
-    """Signed area of a closed polygon (k, 2) given without repeating the first vertex; > 0 CCW."""
-    x, y = ring[:, 0], ring[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
-
-
-def ring_centroid(ring: np.ndarray) -> tuple[float, np.ndarray]:
-    """Signed area and area centroid (2,) of a closed polygon."""
-    x, y = ring[:, 0], ring[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cr = x * yn - xn * y
-    a = 0.5 * cr.sum()
-    if a == 0:
-        return 0.0, ring.mean(axis=0)
-    return float(a), np.array([((x + xn) * cr).sum(), ((y + yn) * cr).sum()]) / (6.0 * a)
 
 
 @dataclass(frozen=True, eq=False)
@@ -445,46 +430,7 @@ def partition(graph: VoronoiGraph, site_region) -> Partition:
     used, inv = np.unique(edges.ravel(), return_inverse=True)
     V = graph.vertices[used]
     edges = inv.reshape(-1, 2)
-    # half-edges: (face, tail, head, signed ref)
-    ne = len(edges)
-    he_face = np.concatenate([regs[:, 0], regs[:, 1]])
-    he_tail = np.concatenate([edges[:, 0], edges[:, 1]])
-    he_head = np.concatenate([edges[:, 1], edges[:, 0]])
-    he_ref = np.concatenate([np.arange(ne), ~np.arange(ne)])
-    inside = he_face >= 0
-    he_face, he_tail, he_head, he_ref = he_face[inside], he_tail[inside], he_head[inside], he_ref[inside]
-    ang = np.arctan2(*(V[he_head] - V[he_tail])[:, ::-1].T)
-    # outgoing half-edges of a face at a vertex
-    out: dict[tuple[int, int], list[int]] = {}
-    for h, (f, t) in enumerate(zip(he_face.tolist(), he_tail.tolist(), strict=True)):
-        out.setdefault((f, t), []).append(h)
-    nxt = np.empty(len(he_face), np.int64)
-    for h in range(len(he_face)):
-        cands = out[(int(he_face[h]), int(he_head[h]))]
-        if len(cands) == 1:
-            nxt[h] = cands[0]
-            continue
-        back = np.arctan2(*(V[he_tail[h]] - V[he_head[h]])[::-1])
-        # first outgoing half-edge clockwise from the way back
-        turn = np.mod(back - ang[cands], 2 * np.pi)
-        turn[turn <= 1e-12] = 2 * np.pi
-        nxt[h] = cands[int(np.argmin(turn))]
-    seen = np.zeros(len(he_face), bool)
-    loops: list[list[tuple[float, np.ndarray]]] = [[] for _ in range(n_reg)]
-    for h0 in range(len(he_face)):
-        if seen[h0]:
-            continue
-        cyc = []
-        h = h0
-        while not seen[h]:
-            seen[h] = True
-            cyc.append(h)
-            h = nxt[h]
-        if h != h0:
-            raise ValueError("inconsistent region boundary (open loop)")
-        cyc = np.asarray(cyc)
-        area = ring_area(V[he_tail[cyc]])
-        loops[int(he_face[h0])].append((area, he_ref[cyc]))
+    loops = face_loops(V, edges, regs, n_reg)  # (signed area, refs) per loop, per region
     out_loops = []
     for r, lps in enumerate(loops):
         outer = [lp for lp in lps if lp[0] > 0]

@@ -442,6 +442,11 @@ def _tidy(poly, clip_box, s_med: float, simplify_fraction: float):
 
     x0, x1, y0, y1 = clip_box
     frame = box(x0, y0, x1, y1)
+    # needles and slits narrower than a fifth of a spacing (where the pushed-out discs of two
+    # neighbours barely meet) go: an opening and a closing (mitred: corners stay sharp)
+    r = 0.1 * s_med
+    for step in (-r, 2 * r, -r):
+        poly = poly.buffer(step, join_style="mitre")
     poly = _largest(poly.intersection(frame))
     # gaps thinner than half a spacing between the outline and the box's sides are filled: the
     # outline reaches the side there (scattered samples stop a random distance short of it)
@@ -456,7 +461,29 @@ def _tidy(poly, clip_box, s_med: float, simplify_fraction: float):
     keep = [r for r in poly.interiors if Polygon(r).area >= np.pi * (HOLE_FILL_SPACINGS * s_med) ** 2]
     poly = Polygon(poly.exterior, keep)
     poly = _largest(shapely.make_valid(poly.simplify(simplify_fraction * s_med, preserve_topology=True)))
-    return shapely.orient_polygons(poly, exterior_cw=False)
+    return shapely.orient_polygons(_despike(poly), exterior_cw=False)
+
+
+def _despike(poly, max_turn_deg: float = 170.0):
+    """The polygon without vertices where its ring turns back on itself (a zero-width needle the
+    simplification can leave): trimmed faces call such a wire self-intersecting."""
+    from shapely.geometry import Polygon
+
+    def clean(ring):
+        c = np.asarray(ring.coords, float)[:-1]
+        while len(c) > 3:
+            d = np.roll(c, -1, axis=0) - c
+            dn = np.roll(d, 1, axis=0)  # the segment arriving at each vertex
+            cross = dn[:, 0] * d[:, 1] - dn[:, 1] * d[:, 0]
+            turn = np.degrees(np.abs(np.arctan2(cross, (dn * d).sum(axis=1))))
+            bad = np.flatnonzero(turn > max_turn_deg)
+            if not len(bad):
+                break
+            c = np.delete(c, bad[0], axis=0)
+        return c
+
+    out = Polygon(clean(poly.exterior), [clean(r) for r in poly.interiors])
+    return out if out.is_valid else poly
 
 
 def _cover_samples(poly, xy: np.ndarray, clip_box, s_med: float):

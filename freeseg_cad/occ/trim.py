@@ -162,6 +162,7 @@ def build_trimmed_faces(
     areas: bool = True,
     check: bool | str = True,
     restrict: bool = True,
+    parent_loops: Sequence[np.ndarray] | None = None,
 ) -> TrimmedFaces:
     """One trimmed face per region, neighbours sharing edges.
 
@@ -195,6 +196,12 @@ def build_trimmed_faces(
     restrict : bool
         Put each face on the surface restricted to its (u, v) box (exact; see the module notes);
         without, every face is on the one whole surface.
+    parent_loops : sequence of (k,) int, optional
+        The parent face's boundary as loops of signed references to the same edges (the outer
+        loop counter-clockwise first, then the holes clockwise; for a partition clipped to the
+        part's outline, :attr:`freeseg_cad.clip.ClippedPartition.boundary_loops`): the parent is
+        then the whole surface trimmed to the outline, with the very edges of the region faces.
+        Default: the whole surface over its domain rectangle.
 
     Returns
     -------
@@ -266,6 +273,9 @@ def build_trimmed_faces(
                     builder.UpdateEdge(edge, line, other, TopLoc_Location(), BRep_Tool.Tolerance_s(edge))
             max_dev = max(max_dev, dev)
             occ_edges.append(edge)
+        if parent_loops is not None:
+            parent = _parent_on_outline(geom, E, V, occ_edges, parent_loops, users, region_geom,
+                                        tol_mm, check)
         faces = []
         for r, region_loops in enumerate(loops):
             face = TopoDS_Face()
@@ -295,6 +305,38 @@ def build_trimmed_faces(
     except Exception as exc:  # OCP raises Standard_Failure subclasses and RuntimeError
         raise TrimError(f"OpenCascade failed while trimming the surface: {exc}") from exc
     return TrimmedFaces(tuple(faces), parent, face_areas, float(parent_area), float(max_dev))
+
+
+def _parent_on_outline(geom, E, V, occ_edges, parent_loops, users, region_geom, tol_mm, check):
+    """The whole surface trimmed to the loops ``parent_loops`` of the region faces' own edges
+    (each given its line as a pcurve on the whole surface where it has none there yet)."""
+    from OCP.BRep import BRep_Builder, BRep_Tool
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.Geom2d import Geom2d_Line
+    from OCP.gp import gp_Dir2d, gp_Pnt2d
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS_Face, TopoDS_Wire
+
+    builder = BRep_Builder()
+    face = TopoDS_Face()
+    builder.MakeFace(face, geom, tol_mm)
+    for loop in parent_loops:
+        wire = TopoDS_Wire()
+        builder.MakeWire(wire)
+        for ref in np.asarray(loop).tolist():
+            k = ref if ref >= 0 else ~ref
+            if all(region_geom[r] is not geom for r in users[k]):
+                a, b = V[E[k, 0]], V[E[k, 1]]
+                d = b - a
+                line = Geom2d_Line(gp_Pnt2d(float(a[0]), float(a[1])), gp_Dir2d(float(d[0]), float(d[1])))
+                tol = BRep_Tool.Tolerance_s(occ_edges[k])
+                builder.UpdateEdge(occ_edges[k], line, geom, TopLoc_Location(), tol)
+            builder.Add(wire, occ_edges[k] if ref >= 0 else occ_edges[k].Reversed())
+        wire.Closed(True)
+        builder.Add(face, wire)
+    if check and not (BRepCheck_Analyzer(face).IsValid() if check == "full" else not _face_fault(face)):
+        raise TrimError("the parent face trimmed to the outline is not valid (BRepCheck)")
+    return face
 
 
 @dataclass(frozen=True)
@@ -337,6 +379,15 @@ class TilingReport:
         )
 
 
+def _ring_distance(x: float, y: float, ring) -> float:
+    """Distance in xy from (x, y) to the closed polyline ``ring`` (k, 2)."""
+    a = np.asarray(ring, float)
+    ab = np.roll(a, -1, axis=0) - a
+    along = (x - a[:, 0]) * ab[:, 0] + (y - a[:, 1]) * ab[:, 1]
+    t = np.clip(along / np.maximum((ab * ab).sum(1), 1e-300), 0.0, 1.0)
+    return float(np.hypot(a[:, 0] + t * ab[:, 0] - x, a[:, 1] + t * ab[:, 1] - y).min())
+
+
 def _step_round_trip(face, path):
     from OCP.IFSelect import IFSelect_RetDone
     from OCP.STEPControl import STEPControl_AsIs, STEPControl_Reader, STEPControl_Writer
@@ -361,7 +412,8 @@ def _step_round_trip(face, path):
 
 
 def tiling_report(
-    faces, parent, *, sew_tol_mm: float = 1e-3, through_step: bool = False, areas: bool = True
+    faces, parent, *, sew_tol_mm: float = 1e-3, through_step: bool = False, areas: bool = True,
+    rings: Sequence[np.ndarray] | None = None,
 ) -> TilingReport:
     """Check that ``faces`` tile ``parent``: validity, areas, gaps and overlaps.
 
@@ -376,6 +428,10 @@ def tiling_report(
     areas : bool
         Integrate the areas with ``BRepGProp`` (tol 1e-9; seconds for faces with hundreds of
         edges). Without, the area fields are NaN and :attr:`TilingReport.ok` does not judge them.
+    rings : sequence of (k, 2) float, optional
+        The part's outline rings (xy, mm): free edges must lie within 1e-2 mm of them (as
+        ``check_outdir.py invariants`` checks against the manifest's ``outline``) instead of on
+        the faces' xy bounding box.
 
     Returns
     -------
@@ -418,7 +474,11 @@ def tiling_report(
         c = BRepAdaptor_Curve(TopoDS.Edge_s(sew.FreeEdge(i)))
         for t in np.linspace(c.FirstParameter(), c.LastParameter(), 7):
             q = c.Value(float(t))
-            if min(abs(q.X() - x0), abs(q.X() - x1), abs(q.Y() - y0), abs(q.Y() - y1)) > 1e-2:
+            if rings is not None:
+                d = min(_ring_distance(q.X(), q.Y(), r) for r in rings)
+            else:
+                d = min(abs(q.X() - x0), abs(q.X() - x1), abs(q.Y() - y0), abs(q.Y() - y1))
+            if d > 1e-2:
                 interior += 1
                 break
     total = float(sum(face_areas))
