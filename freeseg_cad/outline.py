@@ -206,9 +206,9 @@ def find_outline(
         lo, hi = xy.min(axis=0), xy.max(axis=0)
         clip_box = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
     sites, weight, bins = _bin(xy, max_sites)
-    if bins is not None:  # a first pass on the bins' centroids finds the bins at the edge
-        tri, keep = _alpha_triangles(sites, _local_spacing(sites), alpha_factor)
-        sites, weight = _edge_sites(xy, bins, np.unique(_boundary_edges(tri[keep], len(sites))))
+    check = None
+    if bins is not None:
+        sites, weight, check = _edge_sites(xy, bins)
     spacing = _local_spacing(sites)
     s_med = float(np.median(spacing))
     tri, keep = _alpha_triangles(sites, spacing, alpha_factor)
@@ -216,7 +216,8 @@ def find_outline(
     kept = tri[keep]
     target = _target_area(sites, weight, kept, alpha, s_med)
     grown = _grow_to_area(sites, kept, weight, spacing, alpha, target)
-    poly = _cover_samples(_tidy(grown, clip_box, s_med, simplify_fraction), xy, clip_box, s_med)
+    poly = _tidy(grown, clip_box, s_med, simplify_fraction)
+    poly = _cover_samples(poly, xy if check is None else xy[check], clip_box, s_med)
     notes += _hole_notices(poly, s_med)
     return Outline.from_polygon(poly, spacing_mm=s_med, notices=tuple(notes))
 
@@ -238,27 +239,35 @@ def _check_xy(xy) -> np.ndarray:
 
 def _bin(xy: np.ndarray, max_sites: int):
     """Sites (m, 2), their weights (m,) and the bins: every sample (bins None), or one site per
-    occupied bin of a square grid (the samples' centroid, weighted by their count)."""
+    occupied bin of a square grid (the samples' centroid, weighted by their count). The bins are
+    made twice as wide (up to three times) while over a third of them lie at the edge (an
+    empty neighbour): bins narrower than the gap between measuring lines leave empty rows."""
     n = len(xy)
     if n <= max_sites:
         return xy, np.ones(n), None
     lo, hi = xy.min(axis=0), xy.max(axis=0)
     cell = float(np.sqrt(np.prod(np.maximum(hi - lo, 1e-12)) / max_sites))
-    ij = np.floor((xy - lo) / cell).astype(np.int64)
-    ny = int(ij[:, 1].max()) + 3
-    key = (ij[:, 0] + 1) * ny + ij[:, 1] + 1  # a margin of one bin keeps the neighbours' keys apart
-    keys, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    for _ in range(4):
+        ij = np.floor((xy - lo) / cell).astype(np.int64)
+        ny = int(ij[:, 1].max()) + 3
+        key = (ij[:, 0] + 1) * ny + ij[:, 1] + 1  # a margin of one bin keeps the neighbours' keys apart
+        keys, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+        ring = np.array([d * ny + e for d in (-1, 0, 1) for e in (-1, 0, 1) if d or e])
+        edge = ~np.isin(keys[:, None] + ring, keys).all(axis=1)
+        if edge.mean() <= 1 / 3:
+            break
+        cell *= 2.0
     cx = np.bincount(inv, xy[:, 0]) / cnt
     cy = np.bincount(inv, xy[:, 1]) / cnt
-    return np.column_stack([cx, cy]), cnt.astype(float), (keys, inv, ny)
+    return np.column_stack([cx, cy]), cnt.astype(float), (keys, inv, ny, np.flatnonzero(edge))
 
 
-def _edge_sites(xy: np.ndarray, bins, edge_bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sites for the second pass over binned samples: the centroids of the inner bins, and in the
-    bins at the edge (``edge_bins`` and their eight neighbours) the samples extreme in x, y, x + y
-    and x - y, so that the outline passes through the outermost samples, not through centroids.
-    Each bin's count is shared among its sites."""
-    keys, inv, ny = bins
+def _edge_sites(xy: np.ndarray, bins):
+    """Sites of binned samples: the centroids of the inner bins, and in the bins at the edge (with
+    an empty neighbour) and their eight neighbours the samples extreme in x, y, x + y and x - y,
+    so that the outline passes through the outermost samples, not through centroids. Each bin's
+    count is shared among its sites. Also which samples lie in those bins (n,) bool."""
+    keys, inv, ny, edge_bins = bins
     near = (keys[edge_bins][:, None] + np.array([d * ny + e for d in (-1, 0, 1) for e in (-1, 0, 1)])).ravel()
     at_edge = np.isin(keys, near)
     cnt = np.bincount(inv, minlength=len(keys)).astype(float)
@@ -277,7 +286,7 @@ def _edge_sites(xy: np.ndarray, bins, edge_bins: np.ndarray) -> tuple[np.ndarray
     per_bin = np.bincount(inv[extremes], minlength=len(keys))
     sites = np.concatenate([np.column_stack([cx[inner], cy[inner]]), xy[extremes]])
     weight = np.concatenate([cnt[inner], cnt[inv[extremes]] / per_bin[inv[extremes]]])
-    return sites, weight
+    return sites, weight, at_edge[inv]
 
 
 def _local_spacing(sites: np.ndarray) -> np.ndarray:
