@@ -80,6 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scallop-mm", type=_positive("--scallop-mm"), default=0.05)
     s.add_argument("--tools", metavar="TOOLS.toml", default=None, help="tool library (or preset: default, paper)")
     s.add_argument("--machine", metavar="MACHINE.toml", default=None, help="machine profile (or preset)")
+    s.add_argument("--outline", choices=("data", "box"), default="data",
+                   help="data (default): the regions tile the measured part's outline, found from the samples "
+                        "(round parts, holes); box: the samples' bounding rectangle")
     s.add_argument("--no-toolpaths", action="store_true", help="skip tool paths and the comparison")
     s.add_argument("--solid", action="store_true", help="put the workpiece block into assembly.step")
     s.add_argument("--smoothing", type=_nonneg("--smoothing"), default=None,
@@ -203,7 +206,8 @@ def _cmd_segment(a) -> int:
         with open_executor(workers) as ex:
             res = segment(a.cloud, clusters=a.clusters, boundary=a.boundary, scallop_mm=a.scallop_mm,
                           tools=a.tools, machine=a.machine, toolpaths=not a.no_toolpaths,
-                          smoothing=a.smoothing, seed=a.seed, progress=prog, executor=ex, solid=a.solid)
+                          smoothing=a.smoothing, seed=a.seed, progress=prog, executor=ex, solid=a.solid,
+                          outline=a.outline)
             res.export(a.output, force=a.force, solid=a.solid, report=not a.no_report, progress=prog,
                        executor=ex)
     finally:

@@ -140,6 +140,16 @@ def _segmentation_json(seg) -> dict | None:
     }
 
 
+def _outline_json(res) -> dict:
+    """The manifest's ``outline``: the rings the faces' boundary follows (the domain box without one)."""
+    seg = res.segmentation
+    if seg is not None and seg.outline is not None:
+        return seg.outline.to_json()
+    from .outline import box_outline
+
+    return box_outline(*res.surface.domain).to_json()
+
+
 def manifest_of(res) -> Manifest:
     """The typed manifest of a result (docs/format.md)."""
     from . import __version__
@@ -166,6 +176,7 @@ def manifest_of(res) -> Manifest:
         },
         segmentation=_segmentation_json(seg),
         regions=_region_records(res),
+        outline=_outline_json(res),
         comparison=None if plan is None or plan.comparison is None else dict(plan.comparison),
         warnings=tuple(res.notices),
         options=jsonable(res.options),

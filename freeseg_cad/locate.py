@@ -1,9 +1,11 @@
 """Which region holds a point: a small picklable object the stages hand to each other.
 
 A :class:`Locator` answers ``locator(xy) -> region index`` for any (k, 2) array of (x, y) = (u, v)
-points: the region of the nearest Voronoi site (every region is a union of Voronoi cells), and -1
-for points outside the measured part's outline (when there is one). It holds only arrays (and a
-shapely polygon), so it pickles to worker processes; the k-d tree is rebuilt on first use there.
+points: the region of the nearest Voronoi site (every region is a union of Voronoi cells, clipped to
+the part's outline), and -1 for points outside the outline (when there is one). Where the outline
+cuts one union of cells into pieces, each piece is a region of its own: points there are told apart
+by the pieces' polygons. It holds only arrays and shapely polygons, so it pickles to worker
+processes; the k-d tree is rebuilt on first use there.
 """
 
 from __future__ import annotations
@@ -25,15 +27,19 @@ class Locator:
     sites_uv : (m, 2) float
         Voronoi sites, mm.
     site_region : (m,) int
-        Region index of each site, ``0 .. r - 1``.
+        Region index of each site's cells, ``0 .. r - 1``; ``-1`` where its cells lie outside the
+        outline; ``-2 - j`` where they form the pieces ``pieces[j]``.
     outline : shapely.Polygon or None
         The part's xy outline (holes included); points outside it get -1. None: the whole plane
         belongs to the regions (the partition covers the domain box).
+    pieces : tuple of (regions (k,) int, polygons tuple)
+        Regions made of the same cells, split by the outline, and their polygons.
     """
 
     sites_uv: np.ndarray
     site_region: np.ndarray
     outline: object | None = None
+    pieces: tuple = ()
 
     def __post_init__(self) -> None:
         s = np.asarray(self.sites_uv, float)
@@ -47,7 +53,8 @@ class Locator:
 
     @property
     def n_regions(self) -> int:
-        return int(self.site_region.max()) + 1
+        top = [int(self.site_region.max())] + [int(np.max(idx)) for idx, _ in self.pieces]
+        return max(top) + 1
 
     @functools.cached_property
     def _tree(self):
@@ -74,8 +81,17 @@ class Locator:
         xy = np.asarray(xy, float).reshape(-1, 2)
         _, near = self._tree.query(xy, workers=-1)
         out = self.site_region[near]
-        if self.outline is not None and len(xy):
-            import shapely
+        if not len(xy) or (self.outline is None and not self.pieces):
+            return out
+        import shapely
 
-            out = np.where(shapely.contains_xy(self.outline, xy[:, 0], xy[:, 1]), out, -1)
+        for j, (idx, polys) in enumerate(self.pieces):
+            sel = np.flatnonzero(out == -2 - j)
+            if not len(sel):
+                continue
+            pts = shapely.points(xy[sel])
+            dist = np.stack([shapely.distance(p, pts) for p in polys])  # 0 inside or on a piece
+            out[sel] = np.asarray(idx)[np.argmin(dist, axis=0)]
+        if self.outline is not None:
+            out = np.where(shapely.intersects_xy(self.outline, xy[:, 0], xy[:, 1]), out, -1)
         return out

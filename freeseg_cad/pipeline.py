@@ -35,6 +35,7 @@ from .fit import FitOptions, FitResult, fit_surface
 from .progress import null_progress
 
 __all__ = [
+    "part_outline",
     "Kinds",
     "SegmentationResult",
     "read",
@@ -166,6 +167,18 @@ def fit(cloud: PointCloud, *, smoothing: float | None = None, progress=None) -> 
     return fit_surface(cloud.points, FitOptions(smoothing=smoothing))
 
 
+def part_outline(cloud: PointCloud, *, mode: str = "data"):
+    """The part's xy outline (:func:`freeseg_cad.outline.find_outline`), or None for ``mode="box"``
+    (the regions then tile the samples' bounding box, as before outlines existed)."""
+    if mode not in ("data", "box"):
+        raise InputError(f"--outline {mode!r}: choose 'data' (the measured part's outline) or 'box'")
+    if mode == "box":
+        return None
+    from .outline import find_outline
+
+    return find_outline(cloud.points[:, :2])
+
+
 def classify(fit_result: FitResult) -> Kinds:
     """Curvature at every point and the paper's kinds, with the part's planar tolerance."""
     curv = _curvature_at_points(fit_result)
@@ -181,6 +194,7 @@ def partition(
     clusters="auto",
     boundary: str = "refined",
     seed: int = 0,
+    outline=None,
     progress=None,
 ):
     """The regions in uv (:func:`freeseg_cad.regions.partition_surface`): no faces, no OpenCascade."""
@@ -194,6 +208,7 @@ def partition(
         clusters=clusters,
         boundary=boundary,
         seed=seed,
+        outline=outline,
         progress=_stage_reporter(progress),
     )
 
@@ -323,6 +338,7 @@ def segment(
     progress=None,
     executor=None,
     solid: bool = False,
+    outline: str = "data",
 ) -> SegmentationResult:
     """Segment a measured free-form surface into machining regions (the paper's method).
 
@@ -348,6 +364,9 @@ def segment(
     solid : bool
         With a pool executor, the STEP job started early includes the workpiece block (as
         ``export(solid=True)`` will ask).
+    outline : "data" or "box"
+        The regions tile the measured part's outline found from the samples (default), or the
+        samples' bounding box.
 
     Returns
     -------
@@ -363,8 +382,13 @@ def segment(
     t_read = time.perf_counter() - t_read
     tool_lib = load_tools(tools) if not hasattr(tools, "tools") else tools
     mach = load_machine(machine) if not hasattr(machine, "max_spindle_rpm") else machine
+    t0 = time.perf_counter()
+    ol = part_outline(cloud, mode=outline)
+    t_outline = time.perf_counter() - t0
+    if ol is not None:
+        progress(f"outline: {ol.area_xy_mm2:.0f} mm² in plan, {len(ol.holes)} holes")
     res = analyse(cloud, smoothing=smoothing, progress=progress)
-    t = dict(res.timings_s, read=t_read)
+    t = dict(res.timings_s, read=t_read, outline=t_outline)
     ex = executor or InlineExecutor()
     t0 = time.perf_counter()
     seg = partition(
@@ -373,6 +397,7 @@ def segment(
         clusters=clusters,
         boundary=boundary,
         seed=seed,
+        outline=ol,
         progress=progress,
     )
     t["segment"] = time.perf_counter() - t0
@@ -403,8 +428,9 @@ def segment(
         "seed": seed,
         "tools": str(getattr(tool_lib, "source", tools)),
         "machine": str(getattr(mach, "source", machine)),
+        "outline": outline,
     }
-    notices = tuple(getattr(cam, "notices", ()))
+    notices = tuple(ol.notices if ol is not None else ()) + tuple(getattr(cam, "notices", ()))
     return SegmentationResult(
         res.cloud, res.fit, res.curvature, res.kinds, res.planar_k, seg, cam, opts, t, notices, pending
     )

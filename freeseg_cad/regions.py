@@ -182,6 +182,10 @@ class Segmentation:
     parent_shape : TopoDS_Face or None
         The parent face the regions tile (:attr:`parent_face`: the same as a ``cadquery.Face``);
         None until the faces are built.
+    outline : freeseg_cad.outline.Outline or None
+        The part's outline the regions were clipped to (None: they cover the domain box).
+    parent_loops : tuple of (k,) int or None
+        With an outline: the parent face's wires as signed references to the partition's edges.
     """
 
     regions: tuple
@@ -200,6 +204,9 @@ class Segmentation:
     merged_regions: int
     timings_s: dict = field(default_factory=dict)
     parent_shape: object | None = None
+    outline: object | None = None
+    parent_loops: tuple | None = None
+    locator_: Locator | None = field(default=None, repr=False)
 
     @functools.cached_property
     def parent_face(self):
@@ -210,10 +217,11 @@ class Segmentation:
 
         return cq_face(self.parent_shape)
 
-    @functools.cached_property
+    @property
     def locator(self) -> Locator:
-        """The picklable :class:`~freeseg_cad.locate.Locator` of the regions (what :meth:`locate` uses)."""
-        return Locator(self.sites_uv, self.site_region)
+        """The picklable :class:`~freeseg_cad.locate.Locator` of the regions (what :meth:`locate` uses):
+        -1 outside the outline."""
+        return self.locator_ if self.locator_ is not None else _plain_locator(self)
 
     @property
     def has_faces(self) -> bool:
@@ -254,6 +262,14 @@ class Segmentation:
         (k,) int
         """
         return self.locator(xy)
+
+
+def _plain_locator(seg) -> Locator:
+    loc = seg.__dict__.get("_plain_locator")
+    if loc is None:
+        loc = Locator(seg.sites_uv, seg.site_region)
+        seg.__dict__["_plain_locator"] = loc
+    return loc
 
 
 # -- the stage ------------------------------------------------------------------------------------
@@ -460,6 +476,73 @@ def _ordered(graph, comp, comp_kind) -> _Layout:
     return _Layout(part, rank[comp], comp_kind[order], cen[order])
 
 
+def _clipped(lay0: _Layout, outline, sites_uv: np.ndarray) -> tuple[_Layout, Locator, tuple]:
+    """The regions clipped to the part's outline, renumbered in the stable order.
+
+    Returns the clipped layout, its :class:`Locator` (-1 outside the outline) and the parent face's
+    loops (:func:`freeseg_cad.clip.clip_partition`).
+    """
+    import shapely
+
+    from .clip import clip_partition
+
+    cp = clip_partition(lay0.part, outline)
+    p = cp.partition
+    kind = lay0.region_kind[cp.parent]
+    cen = p.centroids()
+    order = np.lexsort((np.round(cen[:, 0], 9), np.round(cen[:, 1], 9), kind))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    part = Partition(domain=p.domain, vertices=p.vertices, edges=p.edges,
+                     edge_regions=np.where(p.edge_regions >= 0, rank[np.maximum(p.edge_regions, 0)], -1),
+                     loops=tuple(p.loops[i] for i in order))
+    # what each unclipped region became: one region, pieces, or nothing
+    code = np.full(lay0.part.n_regions, -1, np.int64)
+    pieces, display = [], np.full(lay0.part.n_regions, -1, np.int64)
+    for old in np.unique(cp.parent):
+        new = rank[np.flatnonzero(cp.parent == old)]
+        display[old] = new.min()
+        if len(new) == 1:
+            code[old] = new[0]
+        else:
+            code[old] = -2 - len(pieces)
+            pieces.append((np.sort(new), tuple(shapely.Polygon(*_rings_of(part, r)) for r in np.sort(new))))
+    loc = Locator(sites_uv, code[lay0.site_region], outline=cp.outline, pieces=tuple(pieces))
+    site_region = loc(sites_uv)  # a split region's site belongs to the piece it lies in
+    site_region = np.where(site_region >= 0, site_region, display[lay0.site_region])
+    return _Layout(part, site_region, kind[order], cen[order]), loc, cp.boundary_loops
+
+
+def _is_box(outline, domain, rel: float = 1e-12) -> bool:
+    """True where the outline is the domain rectangle itself (nothing to clip)."""
+    import shapely
+
+    u0, u1, v0, v1 = domain
+    box = shapely.box(u0, v0, u1, v1)
+    poly = getattr(outline, "polygon", outline)
+    return not poly.interiors and abs(poly.area - box.area) <= rel * box.area and poly.difference(box).is_empty
+
+
+def _rings_of(part: Partition, region: int) -> tuple:
+    rings = part.rings(region)
+    return rings[0], rings[1:]
+
+
+def _assign_strays(uv: np.ndarray, point_region: np.ndarray, part: Partition) -> np.ndarray:
+    """Points the outline test put outside (within rounding of its edge): the nearest region's."""
+    bad = np.flatnonzero(point_region < 0)
+    if not len(bad):
+        return point_region
+    import shapely
+
+    pts = shapely.points(uv[bad])
+    polys = [shapely.Polygon(*_rings_of(part, r)) for r in range(part.n_regions)]
+    dist = np.stack([shapely.distance(poly, pts) for poly in polys])
+    out = point_region.copy()
+    out[bad] = np.argmin(dist, axis=0)
+    return out
+
+
 def _regions_of(lay: _Layout, areas, point_region, kinds, k1) -> tuple[tuple, np.ndarray]:
     """The :class:`Region` records (without faces) and the count of points of their own kind."""
     n_reg = lay.part.n_regions
@@ -500,6 +583,7 @@ def partition_surface(
     min_region_points: int = 10,
     min_region_share: float = 5e-4,
     harmless_share: float = 0.01,
+    outline=None,
 ) -> Segmentation:
     """Partition the fitted surface's domain into regions of one kind each (no faces yet).
 
@@ -535,6 +619,10 @@ def partition_surface(
         :data:`GENTLE_RADIUS_FACTOR` times the longer domain side, or none), impure (purity under
         0.9) regions under this share of the domain's (u, v) area are merged into a neighbour whose
         minimum concave radius shrinks by 20 % at most (see :func:`_absorb_small`). 0 turns it off.
+    outline : freeseg_cad.outline.Outline, optional
+        The part's outline: the regions are clipped to it (:func:`freeseg_cad.clip.clip_partition`;
+        a region it cuts in pieces becomes one region per piece) and tile it. None: the regions
+        tile the domain box.
 
     Returns
     -------
@@ -582,12 +670,21 @@ def partition_surface(
         graph, skind, point_site, kinds, k1, domain, boundary=boundary, opts=opts
     )
     lay = _ordered(graph, comp, comp_kind)
+    loc, parent_loops = None, None
+    clip = outline is not None and not _is_box(outline, domain)
+    if clip:
+        lay, loc, parent_loops = _clipped(lay, outline, graph.sites_uv)
     timings["boundary"] = time.perf_counter() - t
 
     t = time.perf_counter()
     areas, total = partition_areas(surface, lay.part)
+    if clip:
+        total = float(np.sum(areas))  # the part, not the domain box
     timings["areas"] = time.perf_counter() - t
-    point_region = lay.site_region[point_site]
+    if loc is None:
+        point_region = lay.site_region[point_site]
+    else:
+        point_region = _assign_strays(uv, loc(uv), lay.part)
     regions, good = _regions_of(lay, areas, point_region, kinds, k1)
     return Segmentation(
         regions=regions,
@@ -605,6 +702,9 @@ def partition_surface(
         purity=float(good.sum() / len(uv)),
         merged_regions=int(merged),
         timings_s=timings,
+        outline=outline,
+        parent_loops=parent_loops,
+        locator_=loc,
     )
 
 
@@ -634,7 +734,8 @@ def build_faces(surface: BSplineSurface, segmentation: Segmentation, *, check: b
     from .occ.trim import build_trimmed_faces
 
     part = segmentation.partition
-    return build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False, check=check)
+    return build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False, check=check,
+                               parent_loops=segmentation.parent_loops)
 
 
 def segment_surface(surface: BSplineSurface, uv, kinds, k1, *, check_faces: bool | str = True,
