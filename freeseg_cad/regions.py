@@ -520,7 +520,8 @@ def _is_box(outline, domain, rel: float = 1e-12) -> bool:
     u0, u1, v0, v1 = domain
     box = shapely.box(u0, v0, u1, v1)
     poly = getattr(outline, "polygon", outline)
-    return not poly.interiors and abs(poly.area - box.area) <= rel * box.area and poly.difference(box).is_empty
+    same_area = abs(poly.area - box.area) <= rel * box.area
+    return not poly.interiors and same_area and poly.difference(box).is_empty
 
 
 def _rings_of(part: Partition, region: int) -> tuple:
