@@ -202,16 +202,24 @@ def submit_step_texts(executor, surface, seg, *, solid: bool = False, faces=None
     names = [r.id for r in seg.regions]
     colours = [KIND_COLOURS[r.kind] for r in seg.regions]
     block = SOLID_COLOUR if solid else None
+    rings = None if seg.outline is None else [seg.outline.outer, *seg.outline.holes]
     if isinstance(executor, InlineExecutor):
         return [
             executor.submit(
-                step_texts, surface, seg.partition, names, colours, solid_colour=block, faces=faces
+                step_texts,
+                surface,
+                seg.partition,
+                names,
+                colours,
+                solid_colour=block,
+                rings=rings,
+                faces=faces,
             )
         ]
     return [
         executor.submit(step_texts, surface, seg.partition, names, colours, assembly=False),
         executor.submit(
-            step_texts, surface, seg.partition, names, colours, regions=False, solid_colour=block
+            step_texts, surface, seg.partition, names, colours, regions=False, solid_colour=block, rings=rings
         ),
     ]
 

@@ -28,6 +28,7 @@ def step_texts(
     regions: bool = True,
     assembly: bool = True,
     solid_colour: tuple[float, float, float] | None = None,
+    rings=None,
     faces=None,
 ) -> dict[str, str]:
     """The region files and the assembly of a partition, as STEP text.
@@ -43,6 +44,9 @@ def step_texts(
         Which texts to make: ``regions/<id>.step`` per region, ``assembly.step``.
     solid_colour : (3,) float, optional
         Put the workpiece block (its top split into the region faces) into the assembly, in this colour.
+    rings : sequence of (k, 2) float, optional
+        The block's xy outline (outer ring first, then holes): its walls stand on it; default the
+        surface's domain rectangle.
     faces : freeseg_cad.occ.trim.TrimmedFaces, optional
         The faces, where they are already built in this process (else built here).
 
@@ -69,12 +73,13 @@ def step_texts(
             regions=regions,
             assembly=assembly,
             solid_colour=solid_colour,
+            rings=rings,
             faces=faces,
         )
 
 
 def _step_texts(
-    surface, partition, names, colours, *, regions, assembly, solid_colour, faces
+    surface, partition, names, colours, *, regions, assembly, solid_colour, rings, faces
 ) -> dict[str, str]:
     from ..constants import SOLID_COLOUR
     from .step import write_assembly_step, write_region_step
@@ -100,7 +105,11 @@ def _step_texts(
             if solid_colour is not None:
                 from .solid import block_solid
 
-                block = ("workpiece", block_solid(surface, list(shapes)), solid_colour or SOLID_COLOUR)
+                block = (
+                    "workpiece",
+                    block_solid(surface, list(shapes), rings=rings),
+                    solid_colour or SOLID_COLOUR,
+                )
             path = folder / "assembly.step"
             write_assembly_step(
                 path, list(zip(names, shapes, colours, strict=True)), solid=block, name="freeseg"
