@@ -156,8 +156,13 @@ def clip_partition(part: Partition, outline, *, tol_rel: float = 1e-9) -> Clippe
         keep = (R >= 0).any(axis=1)
         E, R = E[keep], R[keep]
         loops = face_loops(V, E, R, part.n_regions)
-    new_loops, parent = _split_pieces(V, E, loops)
+    new_loops, parent = _split_pieces(V, E, loops, min_area=(1e3 * tol) ** 2)
     E, R = _relabel(E, new_loops)
+    keep = (R >= 0).any(axis=1)  # the edges of sliver pieces left out
+    E, R = E[keep], R[keep]
+    remap = np.cumsum(keep) - 1
+    new_loops = [tuple(np.where(lp >= 0, remap[np.where(lp >= 0, lp, 0)], ~remap[np.where(lp < 0, ~lp, 0)])
+                       for lp in map(np.asarray, lps)) for lps in new_loops]
     used, inv = np.unique(E.ravel(), return_inverse=True)
     V, E = V[used], inv.reshape(-1, 2)
     clipped = Partition(domain=part.domain, vertices=V, edges=E, edge_regions=R, loops=tuple(new_loops))
@@ -328,13 +333,14 @@ def _relabel(E: np.ndarray, loops: list) -> tuple[np.ndarray, np.ndarray]:
     return E, R
 
 
-def _split_pieces(V: np.ndarray, E: np.ndarray, loops: list):
-    """One region per outer loop (with the holes inside it): its loops, and its input region."""
+def _split_pieces(V: np.ndarray, E: np.ndarray, loops: list, *, min_area: float):
+    """One region per outer loop (with the holes inside it): its loops, and its input region.
+    Pieces under ``min_area`` (slivers the cut leaves) are left out."""
     import shapely
 
     new_loops, parent = [], []
     for r, lps in enumerate(loops):
-        outers = sorted((lp for lp in lps if lp[0] > 0), key=lambda lp: -lp[0])
+        outers = sorted((lp for lp in lps if lp[0] > min_area), key=lambda lp: -lp[0])
         holes = [lp for lp in lps if lp[0] <= 0]
         rings = [shapely.Polygon(V[_loop_vertices(E, lp[1])]) for lp in outers]
         mine: list[list] = [[] for _ in outers]
