@@ -336,6 +336,7 @@ def _absorb_small(
     gentle_k,
     radius_ratio=1.25,
     max_purity=0.9,
+    cell_area=None,
 ):
     """Merge regions that hold almost nothing into a neighbour (refined mode).
 
@@ -352,10 +353,11 @@ def _absorb_small(
       stay regions. Into such a neighbour of the same kind first, then the longest shared
       boundary.
 
+    ``cell_area`` (s,) overrides the cells' areas (with an outline: the part of each cell inside it).
     Returns the new component labels (0..r-1), their kinds and the number of merges.
     """
     comp = comp.copy()
-    cell_area = graph.cell_areas()
+    cell_area = graph.cell_areas() if cell_area is None else cell_area
     pts_per_site = np.bincount(point_site, minlength=graph.n_sites)
     site_k = np.zeros(graph.n_sites)
     # points whose own kind is their site's: the purity of a component, as labels change
@@ -436,6 +438,25 @@ def _sites_for(uv, kinds, domain, cs, *, boundary: str, spacing_mm: float | None
     return rs.sites_uv, rs.site_kind
 
 
+def _cell_areas_inside(graph, outline) -> np.ndarray:
+    """The area of each (convex) Voronoi cell inside the outline, (s,) mm²."""
+    import shapely
+
+    verts: list[list[int]] = [[] for _ in range(graph.n_sites)]
+    for (a, b), (p, q) in zip(graph.ridge_sites.tolist(), graph.ridge_verts.tolist(), strict=True):
+        verts[a] += (p, q)
+        if b >= 0:
+            verts[b] += (p, q)
+    polys = []
+    for s, vs in enumerate(verts):
+        pts = graph.vertices[np.unique(vs)]
+        d = pts - graph.sites_uv[s]
+        pts = pts[np.argsort(np.arctan2(d[:, 1], d[:, 0]))]
+        polys.append(shapely.Polygon(pts) if len(pts) >= 3 else shapely.Polygon())
+    poly = getattr(outline, "polygon", outline)
+    return shapely.area(shapely.intersection(np.array(polys, dtype=object), poly))
+
+
 def _components(graph, skind, point_site, kinds, k1, domain, *, boundary: str, opts: dict):
     """Cells -> regions: one per cell (paper), or same-kind components with small ones absorbed."""
     if boundary == "paper":
@@ -456,6 +477,7 @@ def _components(graph, skind, point_site, kinds, k1, domain, *, boundary: str, o
         min_area=opts["min_region_share"] * area,
         harmless_area=opts["harmless_share"] * area,
         gentle_k=1.0 / (GENTLE_RADIUS_FACTOR * max(u1 - u0, v1 - v0)),
+        cell_area=None if opts.get("outline") is None else _cell_areas_inside(graph, opts["outline"]),
     )
 
 
@@ -665,14 +687,14 @@ def partition_surface(
     point_site = locator0(uv)
     timings["locate"] = time.perf_counter() - t
     t = time.perf_counter()
+    clip = outline is not None and not _is_box(outline, domain)
     opts = {"min_region_points": min_region_points, "min_region_share": min_region_share,
-            "harmless_share": harmless_share}
+            "harmless_share": harmless_share, "outline": outline if clip else None}
     comp, comp_kind, merged = _components(
         graph, skind, point_site, kinds, k1, domain, boundary=boundary, opts=opts
     )
     lay = _ordered(graph, comp, comp_kind)
     loc, parent_loops = None, None
-    clip = outline is not None and not _is_box(outline, domain)
     if clip:
         lay, loc, parent_loops = _clipped(lay, outline, graph.sites_uv)
     timings["boundary"] = time.perf_counter() - t
