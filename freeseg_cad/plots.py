@@ -1,4 +1,4 @@
-"""The report's plots: :class:`freeseg_cad.report.PlotData` -> ``plots/*.png`` (matplotlib, no OCP).
+"""The report's plots: :class:`freeseg_cad.plotdata.PlotData` -> ``plots/*.png`` (matplotlib, no OCP).
 
 Matplotlib is imported inside the functions, through its object API (``Figure`` with an Agg
 canvas): no pyplot, no global backend switch, nothing changes for a host application that runs
@@ -11,32 +11,29 @@ coarser than the screen), a scattered cloud the nearest point (pixels farther th
 spacing from every point stay blank). Kind, region and tool colours are looked up in small
 palettes (uint8), region outlines are one ``LineCollection``.
 
-Speed (1e6-point grid, 1001 x 1001, shared 2-core machine, best of 3): 1001² images that
-matplotlib resampled, every figure drawn twice (``bbox_inches="tight"`` draws once to measure),
-ticks laid out per figure and mathtext tick labels on the log colour bars (~1 s of parsing) took
-4.7 s for the 7 plots and the page; rasters at the axes' pixels, colours looked up in uint8
-palettes, the frame drawn once for all maps (:class:`_Maps`), PNGs cropped from the one drawing
-and plain Unicode tick labels take ~0.7 s (plus ~0.35 s to import matplotlib on the first call).
+Region labels never overlap (:mod:`freeseg_cad.plot_labels`): a label that does not fit in its
+region stands beside it on a leader line, and with many regions the labels are the ids' numbers.
+docs/benchmarks.md has the figures that shaped the drawing (one raster, one frame, no pyplot).
 """
 
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .constants import KINDS
+from .plot_labels import place_labels, short_label
+from .plotdata import PlotData
 
-if TYPE_CHECKING:  # the plots' input is gathered by the report
-    from .report import PlotData
-
-__all__ = ["PLOT_FILES", "write_plots", "Raster", "raster", "map_extent", "label_segments", "label_points"]
+__all__ = ["PLOT_FILES", "write_plots", "Raster", "raster", "map_extent", "label_segments", "NUMBERED_ABOVE"]
 
 #: Every plot the report can hold, in page order (a plot without its data is left out).
-PLOT_FILES = ("kind_map.png", "regions.png", "clusters.png", "tools.png", "comparison.png",
+PLOT_FILES = ("kind_map.png", "regions.png", "residual.png", "clusters.png", "tools.png", "comparison.png",
               "K_map.png", "H_map.png", "deviation.png")
 DPI = 110
 #: The map canvas (in) and the rectangle its axes box fits in (px from the lower left): room for
@@ -46,6 +43,8 @@ _MAP_AXES_PX = (110, 80, 545, 457)
 _PAD_IN = 0.08
 _PNG_LEVEL = 3
 _BLANK = (255, 255, 255, 0)
+#: With more regions than this the maps label them with the ids' numbers (``R07`` -> ``7``).
+NUMBERED_ABOVE = 40
 
 # ------------------------------------------------------------------------------------------------
 # manifest pieces
@@ -64,8 +63,8 @@ def _sites(raw) -> list[tuple[float, float, str, str]] | None:
     return out
 
 
-def _cam(r: dict) -> dict:
-    return r.get("cam") if isinstance(r.get("cam"), dict) else {}
+def _cam(r) -> dict:
+    return r.cam or {}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -331,69 +330,53 @@ def _draw_boundaries(ax, d: PlotData, r: Raster, colour="black", lw=0.9) -> str:
     return "pixels"
 
 
-def label_points(d: PlotData, r: Raster, *, clear_px: float = 8.0) -> list[tuple[float, float] | None]:
-    """Where each region's id is written, (u, v) mm; None for a region without points.
+def _label_regions(mp: _Maps, text: Callable | None = None) -> list:
+    """Every region's label, placed by :func:`~freeseg_cad.plot_labels.place_labels` (no overlaps;
+    leader lines for the regions too small for theirs); the matplotlib ``Text`` objects drawn."""
+    from matplotlib import patheffects
 
-    The region's centroid when it lies inside the region, ``clear_px`` raster pixels (or half the
-    region's greatest depth) from its edge; otherwise the region's deepest pixel (farthest from
-    its edge and the image border). The centroid of a ring lies in its hole, on the region it
-    surrounds: its id would hide that region's.
-    """
-    key = ("labels", r.index.shape, clear_px)
-    if key in d._cache:
-        return d._cache[key]
-    from scipy.ndimage import distance_transform_edt
-
-    lab = r.image(d.region_code, fill=-1)
-    nv, nu = lab.shape
-    edge = np.zeros(lab.shape, bool)
-    dh, dv = lab[:, :-1] != lab[:, 1:], lab[:-1, :] != lab[1:, :]
-    edge[:, :-1] |= dh
-    edge[:, 1:] |= dh
-    edge[:-1, :] |= dv
-    edge[1:, :] |= dv
-    edge[[0, -1], :] = edge[:, [0, -1]] = True
-    depth = distance_transform_edt(~edge).ravel()
-    flat = lab.ravel()
-    pix = np.nonzero(flat >= 0)[0]
-    order = np.lexsort((depth[pix], flat[pix]))  # by region, then depth: the last of a run is the deepest
-    srt = flat[pix][order]
-    last = np.r_[np.nonzero(np.diff(srt))[0], len(srt) - 1] if len(srt) else np.array([], int)
-    deepest = {int(srt[k]): int(pix[order[k]]) for k in last}
+    d, ax, r = mp.d, mp.ax, mp.raster
+    n = len(d.regions)
+    if not n:
+        return []
+    numbered = n > NUMBERED_ABOVE
+    fs = float(np.clip(10.0 - n / 8.0, 6.0, 9.0))
+    renderer = mp.fig.canvas.get_renderer()
     u0, u1, v0, v1 = r.extent
-    out = []
-    for i in range(len(d.regions)):
-        c = d.region_centroid(i)
-        if i not in deepest:
-            out.append(c)
+    mm_per_px = (u1 - u0) / max(ax.get_window_extent().width, 1.0)
+    pad_px = 0.15 * fs * mp.fig.dpi / 72.0
+    texts, sizes, measured = [], [], {}
+    for reg in d.regions:
+        s = short_label(reg.id) if numbered else (text(reg) if text else reg.id)
+        t = ax.text(0.0, 0.0, s, ha="center", va="center", fontsize=fs, zorder=5,
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
+        shape = re.sub(r"\d", "0", s)  # the font's digits share one advance: measure each shape once
+        if shape not in measured:
+            bb = t.get_window_extent(renderer)
+            measured[shape] = ((bb.width + 2 * pad_px) * mm_per_px, (bb.height + 2 * pad_px) * mm_per_px)
+        texts.append(t)
+        sizes.append(measured[shape])
+    pref = [d.region_centroid(i) for i in range(n)]
+    drawn = []
+    for t, p in zip(texts, place_labels(r.image(d.region_code, fill=-1), r.extent, sizes, preferred=pref),
+                    strict=True):
+        if p is None:
+            t.remove()
             continue
-        if c is not None:
-            col = min(max(int((c[0] - u0) / (u1 - u0) * nu), 0), nu - 1)
-            row = min(max(int((c[1] - v0) / (v1 - v0) * nv), 0), nv - 1)
-            if lab[row, col] == i and depth[row * nu + col] >= min(0.5 * depth[deepest[i]], clear_px):
-                out.append(c)
-                continue
-        row, col = divmod(deepest[i], nu)
-        out.append((u0 + (col + 0.5) * (u1 - u0) / nu, v0 + (row + 0.5) * (v1 - v0) / nv))
-    d._cache[key] = out
-    return out
-
-
-def _label_regions(ax, d: PlotData, r: Raster, text=None) -> None:
-    n = max(len(d.regions), 1)
-    fs = float(np.clip(10.0 - n / 8.0, 5.0, 9.0))
-    clear = max(round(8.0 * r.index.shape[1] / max(ax.get_window_extent().width, 1.0)), 1)  # 8 px, in cells
-    for reg, c in zip(d.regions, label_points(d, r, clear_px=clear), strict=True):
-        if c is None:
-            continue
-        ax.text(*c, text(reg) if text else reg.get("id"), ha="center", va="center", fontsize=fs,
-                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.75})
+        drawn.append(t)
+        t.set_position(p.at)
+        if p.leader:  # dark on a white halo: seen on light and dark maps alike
+            halo = [patheffects.withStroke(linewidth=1.8, foreground="white")]
+            ax.plot([p.anchor[0], p.at[0]], [p.anchor[1], p.at[1]], "-", color="0.1", lw=0.6, zorder=4,
+                    path_effects=halo)
+            ax.plot([p.anchor[0]], [p.anchor[1]], "o", color="0.1", ms=1.8, zorder=4, path_effects=halo)
+    return drawn
 
 
 def _kind_legend(ax, d: PlotData, *, fractions=True) -> None:
     from matplotlib.patches import Patch
 
-    fr = (d.manifest.get("classification") or {}).get("fractions") or {}
+    fr = d.manifest.classification.get("fractions") or {}
     handles = []
     for name in KINDS:
         share = fr.get(name)
@@ -427,7 +410,7 @@ def _plot_regions(mp: _Maps, path: Path) -> None:
     if sites is not None and len(sites) <= 3000:
         ax.scatter([s[0] for s in sites], [s[1] for s in sites], s=3, c="black", linewidths=0,
                    label="Voronoi sites")
-    _label_regions(ax, d, r)
+    _label_regions(mp)
     _kind_legend(ax, d, fractions=False)
     if how == "pixels":
         ax.annotate("boundaries from the per-point regions (no outlines in the manifest)", (0.0, 0.0),
@@ -456,7 +439,7 @@ def _cluster_centres(d: PlotData):
     for i, reg in enumerate(d.regions):
         c = d.region_centroid(i)
         if c is not None:
-            out.append((c[0], c[1], str(reg.get("kind", "")), str(reg.get("id"))))
+            out.append((c[0], c[1], reg.kind, reg.id))
     return out, "region centroids (no centres in the manifest)"
 
 
@@ -512,7 +495,7 @@ def _plot_tools(mp: _Maps, path: Path) -> bool:
     r = mp.raster
     mp.show(r.rgba(d.region_code, np.array([_rgba8(col[float(x)]) for x in dia], np.uint8)))
     _draw_boundaries(ax, d, r, colour="white", lw=0.8)
-    _label_regions(ax, d, r, text=lambda reg: f"{reg.get('id')}\n⌀{_cam(reg).get('tool_diameter_mm'):g}")
+    _label_regions(mp, text=lambda reg: f"{reg.id}\n⌀{_cam(reg)['tool_diameter_mm']:g}")
     ids = {}
     for reg in d.regions:
         ids.setdefault(float(_cam(reg)["tool_diameter_mm"]), _cam(reg).get("tool_id", ""))
@@ -522,52 +505,74 @@ def _plot_tools(mp: _Maps, path: Path) -> bool:
     return True
 
 
+def _ways(c: dict) -> list[tuple[str, dict]]:
+    """The ways to finish the whole part the segmented programs are compared with: (label, figures)."""
+    out = []
+    for b in c.get("baselines") or []:
+        if isinstance(b, dict) and isinstance(b.get("name"), str):
+            tool = " + ".join(str(t) for t in (b.get("tool"), b.get("rest_tool")) if t)
+            out.append((f"{b['name'].replace('_', ' ')}\n{tool}".rstrip(), b))
+    if not out and isinstance(c.get("whole"), dict):
+        wd = c["whole"].get("tool_diameter_mm")
+        out.append((f"whole\n(⌀{wd:g} mm)" if isinstance(wd, (int, float)) else "whole", c["whole"]))
+    return out
+
+
+def _segmented_bar(ax, d: PlotData, x: float, key: str, scale: float, total: float) -> None:
+    """The segmented programs as one bar stacked per region (kind colours), transfers hatched on top."""
+    stack = []  # (height, colour) per region with a tool path, stacked in one bar call
+    for reg in d.regions:
+        h = float((reg.toolpath or {}).get(key) or 0.0) * scale
+        if h > 0:
+            stack.append((h, d.colours.get(reg.kind, (0.7, 0.7, 0.7))))
+    heights = np.array([h for h, _ in stack])
+    bottom = float(heights.sum())
+    if len(stack):
+        ax.bar(np.full(len(stack), x), heights, bottom=np.cumsum(heights) - heights,
+               color=[c for _, c in stack], edgecolor="white", linewidth=0.4, width=0.6)
+    if total > bottom * (1 + 1e-9):
+        ax.bar(x, total - bottom, bottom=bottom, color="white", edgecolor="black", hatch="///",
+               linewidth=0.5, width=0.6)
+
+
 def _plot_comparison(d: PlotData, path: Path) -> bool:
-    c = d.manifest.get("comparison")
-    if not (isinstance(c, dict) and all(isinstance(c.get(k), dict) for k in ("whole", "segmented"))):
+    c = d.manifest.comparison
+    ways = _ways(c) if isinstance(c, dict) and isinstance(c.get("segmented"), dict) else []
+    if not ways:
         return False
     from matplotlib.patches import Patch
 
-    w, s = c["whole"], c["segmented"]
-    fig = _new_figure(7.6, 4.2)
+    s, nb = c["segmented"], len(ways)
+    fig = _new_figure(max(7.6, 2.4 + 2.2 * (nb + 1)), 4.4)
     axes = fig.subplots(1, 2)
+    greys = ("0.55", "0.7", "0.82", "0.9")
     for ax, key, unit, scale, label in ((axes[0], "length_mm", "m", 1e-3, "tool path length"),
                                         (axes[1], "time_s", "min", 1 / 60, "finishing time")):
-        whole = float(w.get(key) or 0.0) * scale
         seg = float(s.get(key) or 0.0) * scale
-        ax.bar(0, whole, color="0.6", edgecolor="black", linewidth=0.5, width=0.6)
-        stack = []  # (height, colour) per region with a tool path, stacked in one bar call
-        for reg in d.regions:
-            tp = reg.get("toolpath") if isinstance(reg.get("toolpath"), dict) else {}
-            h = float(tp.get(key) or 0.0) * scale
-            if h > 0:
-                stack.append((h, d.colours.get(str(reg.get("kind")), (0.7, 0.7, 0.7))))
-        heights = np.array([h for h, _ in stack])
-        bottom = float(heights.sum())
-        if len(stack):
-            ax.bar(np.ones(len(stack)), heights, bottom=np.cumsum(heights) - heights,
-                   color=[c for _, c in stack], edgecolor="white", linewidth=0.4, width=0.6)
-        if seg > bottom * (1 + 1e-9):
-            ax.bar(1, seg - bottom, bottom=bottom, color="white", edgecolor="black", hatch="///",
-                   linewidth=0.5, width=0.6, label="transfers, tool changes")
-        ax.set_xticks([0, 1])
-        wd = w.get("tool_diameter_mm")
-        ax.set_xticklabels([f"whole\n(⌀{wd:g} mm)" if isinstance(wd, (int, float)) else "whole",
-                            f"segmented\n({len(d.regions)} regions)"])
+        top = seg
+        for k, (_, b) in enumerate(ways):
+            val = float(b.get(key) or 0.0) * scale
+            top = max(top, val)
+            ax.bar(k, val, color=greys[k % len(greys)], edgecolor="black", linewidth=0.5, width=0.6)
+            red = 1.0 - seg / val if val > 0 else None
+            worse = red is not None and red < 0
+            note = "" if red is None else f"\nsegmented {-red:+.0%}"
+            ax.text(k, val, f"{val:.3g}{note}", ha="center", va="bottom", fontsize=7.5,
+                    color="#D55E00" if worse else "black", fontweight="bold" if worse else "normal")
+        _segmented_bar(ax, d, nb, key, scale, seg)
+        ax.text(nb, seg, f"{seg:.3g}", ha="center", va="bottom", fontsize=7.5)
+        ax.set_xticks(range(nb + 1))
+        ax.set_xticklabels([w for w, _ in ways] + [f"segmented\n({len(d.regions)} regions)"], fontsize=7.5)
         ax.set_ylabel(f"{label} ({unit})")
-        red = c.get("path_reduction" if key == "length_mm" else "time_reduction")
-        top = max(whole, seg)
-        ax.text(0, whole, f"{whole:.3g}", ha="center", va="bottom", fontsize=8)
-        ax.text(1, seg, f"{seg:.3g}" + (f"\n({-red:+.1%})" if isinstance(red, (int, float)) else ""),
-                ha="center", va="bottom", fontsize=8)
-        ax.set_ylim(0, top * 1.25 if top > 0 else 1)
+        ax.set_ylim(0, top * 1.3 if top > 0 else 1)
         ax.set_title(label, fontsize=10)
     handles = [Patch(facecolor=d.colours[k], label=k) for k in KINDS]
     handles.append(Patch(facecolor="white", edgecolor="black", hatch="///", label="transfers, tool changes"))
-    fig.subplots_adjust(bottom=0.2, wspace=0.3)
+    fig.subplots_adjust(bottom=0.24, wspace=0.3)
     fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncols=4, fontsize=8,
                frameon=False)
-    fig.suptitle("Whole surface with one tool vs segmented (per region, its own tool)", fontsize=10)
+    what = "the baselines" if c.get("baselines") else "the whole surface with one tool"
+    fig.suptitle(f"Segmented (per region, its own tool) vs {what}", fontsize=10)
     _save(fig, path)
     return True
 
@@ -623,16 +628,17 @@ def _plot_signed(mp: _Maps, values, path: Path, title: str, unit: str, linthresh
     return True
 
 
-def write_plots(d: PlotData, folder: Path) -> list[str]:
+def write_plots(d: PlotData, folder: Path, *, residual: Callable[[Path], object] | None = None) -> list[str]:
     """Draw every plot the data allows into ``folder`` (created); the file names.
 
-    In :data:`PLOT_FILES` order; ``comparison.png`` needs ``manifest["comparison"]``, ``tools.png``
-    a tool diameter for every region, ``deviation.png`` the ``z_fit`` column.
+    In :data:`PLOT_FILES` order; ``comparison.png`` needs ``manifest.comparison``, ``tools.png``
+    a tool diameter for every region, ``deviation.png`` the ``z_fit`` column, ``residual.png`` the
+    ``residual`` hook: ``residual(path)`` writes the simulation's residual-material map there (the
+    verification draws it; this module does not know the simulation).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    cls = d.manifest.get("classification") or {}
-    pk = cls.get("planar_curvature_per_mm") if isinstance(cls, dict) else None
+    pk = d.manifest.classification.get("planar_curvature_per_mm")
     pk = float(pk) if isinstance(pk, (int, float)) and pk > 0 else None
     mp = _Maps(d)
     made = []
@@ -643,6 +649,9 @@ def write_plots(d: PlotData, folder: Path) -> list[str]:
 
     add("kind_map.png", _plot_kinds(mp, folder / "kind_map.png"))
     add("regions.png", _plot_regions(mp, folder / "regions.png"))
+    if residual is not None:
+        residual(folder / "residual.png")
+        add("residual.png", (folder / "residual.png").is_file())
     add("clusters.png", _plot_clusters(mp, folder / "clusters.png"))
     add("tools.png", _plot_tools(mp, folder / "tools.png"))
     add("comparison.png", _plot_comparison(d, folder / "comparison.png"))
