@@ -581,7 +581,7 @@ _SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
 
 
 def _power_label(x: float, _pos=None) -> str:
-    """Tick label ``10⁻³``, ``−10²``, ``0`` in plain Unicode (mathtext costs ~40 ms per label)."""
+    """Tick label ``10⁻³``, ``−10²``, ``0`` in plain Unicode (no mathtext: docs/benchmarks.md, "Report")."""
     if x == 0:
         return "0"
     e = int(round(math.log10(abs(x))))

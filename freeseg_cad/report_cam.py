@@ -23,14 +23,14 @@ from .report_html import (
 from .report_sections import (
     Ctx,
     Spec,
-    _always,
-    _any_cam,
-    _cam_num,
-    _rows,
+    always,
     anchor,
+    any_cam,
     baseline_title,
+    cam_num,
     figure,
     get,
+    table_rows,
 )
 
 __all__ = ["finishing_section", "comparison_section", "verification_section", "program_order"]
@@ -107,7 +107,7 @@ def _has_toolpaths(c: Ctx) -> bool:
 FINISHING_COLUMNS: list[Spec] = [
     (
         Column("region", "the region's id (its row in the regions table)"),
-        _always,
+        always,
         lambda c, i, r: html_cell(link(f"#{anchor(r.id)}", r.id)),
     ),
     (
@@ -117,12 +117,12 @@ FINISHING_COLUMNS: list[Spec] = [
     ),
     (
         Column("T", "tool number in the machine's magazine (T… M6, G43 H…)"),
-        _any_cam("tool_number"),
-        _cam_num("tool_number"),
+        any_cam("tool_number"),
+        cam_num("tool_number"),
     ),
     (
         Column("tool", "the tool library's id of the ball-end mill"),
-        _always,
+        always,
         lambda c, i, r: text_cell(
             (r.cam or {}).get("tool_id") or (r.cam or {}).get("tool_type"), f"regions.{i}.cam.tool_id"
         ),
@@ -132,61 +132,61 @@ FINISHING_COLUMNS: list[Spec] = [
             "tool ⌀ (mm)",
             "ball diameter; its radius stays under the region's min concave radius (gouge-free)",
         ),
-        _always,
-        _cam_num("tool_diameter_mm"),
+        always,
+        cam_num("tool_diameter_mm"),
     ),
     (
         Column(
             "spindle (rpm)", "spindle speed from the library's cutting speed at the ball's effective diameter"
         ),
-        _always,
-        _cam_num("spindle_rpm", digits=6),
+        always,
+        cam_num("spindle_rpm", digits=6),
     ),
     (
         Column("feed (mm/min)", "cutting feed: flutes × feed per tooth × spindle speed"),
-        _always,
-        _cam_num("feed_mm_min", digits=6),
+        always,
+        cam_num("feed_mm_min", digits=6),
     ),
     (
         Column("plunge feed (mm/min)", "feed of the descent into the material"),
-        _any_cam("plunge_feed_mm_min"),
-        _cam_num("plunge_feed_mm_min", digits=6),
+        any_cam("plunge_feed_mm_min"),
+        cam_num("plunge_feed_mm_min", digits=6),
     ),
     (
         Column("step-over (mm)", "distance between neighbouring passes, set by the scallop height"),
-        _always,
-        _cam_num("stepover_mm"),
+        always,
+        cam_num("stepover_mm"),
     ),
     (
         Column("scallop (mm)", "target height of the cusps the ball leaves between passes"),
-        _always,
-        _cam_num("scallop_height_mm"),
+        always,
+        cam_num("scallop_height_mm"),
     ),
     (
         Column(
             "stock removed (mm)",
             "depth_of_cut_mm: the finishing allowance the pass removes (left by roughing)",
         ),
-        _always,
-        _cam_num("depth_of_cut_mm"),
+        always,
+        cam_num("depth_of_cut_mm"),
     ),
     (
         Column("stock to leave (mm)", "material that stays after the pass (0: finished to size)"),
-        _any_cam("stock_to_leave_mm"),
-        _cam_num("stock_to_leave_mm"),
+        any_cam("stock_to_leave_mm"),
+        cam_num("stock_to_leave_mm"),
     ),
     (
         Column("tolerance (mm)", "how far the programmed path may depart from the exact one"),
-        _any_cam("tolerance_mm"),
-        _cam_num("tolerance_mm"),
+        any_cam("tolerance_mm"),
+        cam_num("tolerance_mm"),
     ),
     (
         Column(
             "flute length ≥ (mm)",
             "the least flute length (cutting length) the region needs: its z span and wall steepness",
         ),
-        _any_cam("min_flute_length_mm"),
-        _cam_num("min_flute_length_mm"),
+        any_cam("min_flute_length_mm"),
+        cam_num("min_flute_length_mm"),
     ),
     (
         Column(
@@ -194,7 +194,7 @@ FINISHING_COLUMNS: list[Spec] = [
             "area the region's ball cannot reach (material left there, see the tooltip); "
             "— where it reaches everywhere",
         ),
-        _any_cam("rest_area_mm2"),
+        any_cam("rest_area_mm2"),
         _rest_cell,
     ),
     (
@@ -221,7 +221,7 @@ FINISHING_COLUMNS: list[Spec] = [
     ),
     (
         Column("files", "the region's STEP face, its G-code and its DXF boundary (links)"),
-        _always,
+        always,
         _files_cell,
     ),
 ]
@@ -230,7 +230,7 @@ FINISHING_COLUMNS: list[Spec] = [
 def finishing_section(c: Ctx) -> str:
     if not any(r.cam for r in c.man.regions):
         return ""
-    cols, rows = _rows(c, FINISHING_COLUMNS)
+    cols, rows = table_rows(c, FINISHING_COLUMNS)
     ids = [f"cam-{r.id}" for r in c.man.regions]
     return "<h2>Finishing per region</h2>" + table(cols, rows, cls="regions", row_ids=ids)
 
@@ -265,7 +265,7 @@ def _saving_cell(red, key: str) -> str:
     return cell
 
 
-def _baseline_rows(c: Ctx, comp: dict) -> list[list[str]]:
+def _baselinetable_rows(c: Ctx, comp: dict) -> list[list[str]]:
     vs = comp.get("time_reduction_vs") if isinstance(comp.get("time_reduction_vs"), dict) else {}
     rows = []
     for i, b in enumerate(x for x in comp.get("baselines") or [] if isinstance(x, dict)):
@@ -291,7 +291,7 @@ def _baseline_rows(c: Ctx, comp: dict) -> list[list[str]]:
     return rows
 
 
-def _whole_rows(comp: dict) -> list[list[str]]:
+def _wholetable_rows(comp: dict) -> list[list[str]]:
     w = comp.get("whole") or {}
     dia = w.get("tool_diameter_mm")
     tool = w.get("tool_id") or (f"⌀{dia:g} mm" if is_num(dia) else "")
@@ -347,7 +347,7 @@ def comparison_section(c: Ctx) -> str:
     if not comp or not isinstance(comp.get("segmented"), dict):
         return head + '<p class="note">No tool paths were computed (--no-toolpaths): no comparison.</p>'
     s = comp["segmented"]
-    rows = _baseline_rows(c, comp) if comp.get("baselines") else _whole_rows(comp)
+    rows = _baselinetable_rows(c, comp) if comp.get("baselines") else _wholetable_rows(comp)
     tools = sorted({str((r.cam or {}).get("tool_id")) for r in c.man.regions if r.cam})
     rows.append(
         [
@@ -395,12 +395,20 @@ VERIFY_COLUMNS = [
     ),
     Column("scallop max (mm)", "the most material left anywhere above the fitted surface"),
     Column("uncut (mm²)", "area left more than 2 × its target scallop above the surface"),
-    Column("least rapid clearance (mm)", "lowest height of a rapid move's ball above the material"),
+    Column(
+        "least rapid clearance (mm)",
+        "lowest height of a rapid move's ball above the material (a region: "
+        "its program's rapids); flagged where a rapid passes through it",
+    ),
     Column("verdict", "pass: every target met; FAIL: the tooltip and the list below say what fails"),
 ]
 
 
-def _verify_row(v: dict, key: str, label: str, *, rid: str | None = None) -> list[str]:
+def _verify_row(
+    v: dict, key: str, label: str, *, rid: str | None = None, rapid: tuple = (None, "")
+) -> list[str]:
+    """One row of the verification table; ``rapid`` is (the least rapid clearance, its key) when it is
+    not in ``v`` itself (a region's: that of its program)."""
     ok = v.get("passed")
     fails = "; ".join(f for f in v.get("failures") or [] if isinstance(f, str))
     name = f"<b>{esc(label)}</b>" if rid is None else esc(label)
@@ -408,16 +416,29 @@ def _verify_row(v: dict, key: str, label: str, *, rid: str | None = None) -> lis
     def k(name: str) -> str:  # the manifest key of a figure the object has
         return f"{key}.{name}" if name in v else ""
 
+    clr, clr_key = (
+        (v["min_rapid_clearance_mm"], k("min_rapid_clearance_mm")) if "min_rapid_clearance_mm" in v else rapid
+    )
+    verdict = "pass" if ok is True else "FAIL" if ok is False else ""
     return [
         html_cell(name),
         num_cell(v.get("target_scallop_mm"), k("target_scallop_mm")),
-        num_cell(v.get("max_gouge_mm"), k("max_gouge_mm"), scale=1e3, digits=3),
+        num_cell(v.get("max_gouge_mm"), k("max_gouge_mm"), scale=1e3, digits=4),
         num_cell(v.get("scallop_p99_mm"), k("scallop_p99_mm")),
         num_cell(v.get("scallop_max_mm"), k("scallop_max_mm")),
         num_cell(v.get("uncut_area_mm2"), k("uncut_area_mm2")),
-        num_cell(v.get("min_rapid_clearance_mm"), k("min_rapid_clearance_mm")),
-        text_cell("pass" if ok is True else "FAIL" if ok is False else "", title=fails or None),
+        num_cell(clr, clr_key, flag=is_num(clr) and clr < 0),
+        html_cell(esc(verdict), cls="flag" if ok is False else None, title=fails or None),
     ]
+
+
+def _region_rapid(v: dict, rv: dict) -> tuple:
+    """The least rapid clearance of a region's program (``verification.programs[program]``)."""
+    prog = rv.get("program")
+    p = get(v, "programs", prog) if isinstance(prog, str) else None
+    if isinstance(p, dict) and "min_rapid_clearance_mm" in p:
+        return p["min_rapid_clearance_mm"], f"verification.programs.{prog}.min_rapid_clearance_mm"
+    return None, ""
 
 
 def verification_section(c: Ctx) -> str:
@@ -428,7 +449,11 @@ def verification_section(c: Ctx) -> str:
     rows, ids = [], []
     for rid, rv in regions.items():
         if isinstance(rv, dict):
-            rows.append(_verify_row(rv, f"verification.regions.{rid}", str(rid), rid=str(rid)))
+            rows.append(
+                _verify_row(
+                    rv, f"verification.regions.{rid}", str(rid), rid=str(rid), rapid=_region_rapid(v, rv)
+                )
+            )
             ids.append(f"verification-{rid}")
     rows.append(_verify_row(v, "verification", "all region programs"))
     ids.append("")
@@ -438,7 +463,10 @@ def verification_section(c: Ctx) -> str:
     fails = [f for f in v.get("failures") or [] if isinstance(f, str)]
     out = '<h2 id="verification">Simulated finish</h2>' + table(VERIFY_COLUMNS, rows, row_ids=ids)
     if fails:
-        out += "<p>What fails:</p><ul>" + "".join(f"<li>{esc(f)}</li>" for f in fails) + "</ul>"
+        items = "".join(f"<li>{esc(f)}</li>" for f in fails)
+        opened = " open" if len(fails) <= 6 else ""  # a long list stays folded
+        summary = f"<summary>What fails ({len(fails)})</summary>"
+        out += f'<details class="cols"{opened}>{summary}<ul>{items}</ul></details>'
     return out + _residual_pair(c)
 
 

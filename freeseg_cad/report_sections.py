@@ -51,6 +51,10 @@ __all__ = [
     "figure",
     "baseline_title",
     "Spec",
+    "always",
+    "any_cam",
+    "cam_num",
+    "table_rows",
 ]
 
 
@@ -81,9 +85,6 @@ class Ctx:
         """Radii above this are planar (``1 / classification.planar_curvature_per_mm``), None if unknown."""
         k = self.man.classification.get("planar_curvature_per_mm")
         return 1.0 / k if is_num(k) and k > 0 else None
-
-    def region_cam(self, r: RegionRecord) -> dict:
-        return r.cam or {}
 
 
 def get(d, *keys):
@@ -159,17 +160,51 @@ def _reductions(comp: dict) -> list[tuple[str, float]]:
     return [("single_raster", float(red))] if is_num(red) else []
 
 
+#: A code with more warnings than this is shown as one collapsible entry (its warnings inside).
+GROUP_ABOVE = 3
+
+
+def _warning_item(c: Ctx, n) -> str:
+    where = f"{region_link(c, n.region)}: " if n.region else ""
+    return f'<li>{where}{esc(n.message)} <span class="code">({esc(n.code)})</span></li>'
+
+
 def warnings_box(c: Ctx) -> str:
-    """The manifest's ``warnings``: one entry each, linked to its region."""
+    """The manifest's ``warnings``: one entry each, linked to its region; a code with many warnings
+    (a failed simulation in most regions) folds them into one entry that opens."""
     w = c.man.warnings
     if not w:
         return ""
-    items = []
+    codes: dict[str, list] = {}
     for n in w:
-        where = f"{region_link(c, n.region)}: " if n.region else ""
-        items.append(f'<li>{where}{esc(n.message)} <span class="code">({esc(n.code)})</span></li>')
+        codes.setdefault(n.code, []).append(n)
+    items = []
+    for code, ns in codes.items():
+        if len(ns) <= GROUP_ABOVE:
+            items += [_warning_item(c, n) for n in ns]
+            continue
+        regions = ", ".join(region_link(c, n.region) for n in ns if n.region)
+        inner = "".join(_warning_item(c, n) for n in ns)
+        items.append(
+            f'<li><details><summary>{len(ns)} × <span class="code">{esc(code)}</span>'
+            f"{f' ({regions})' if regions else ''}</summary><ul>{inner}</ul></details></li>"
+        )
     head = f"<b>{len(w)} warning{'s' if len(w) != 1 else ''}</b> about the data or the result"
     return f'<div class="box warnings" id="warnings">{head}<ul>{"".join(items)}</ul></div>'
+
+
+def _verdict_details(c: Ctx, v: dict) -> str:
+    """The regions that fail (linked to their figures) and the part's own failures."""
+    regions = v.get("regions") if isinstance(v.get("regions"), dict) else {}
+    failing = [rid for rid, rv in regions.items() if isinstance(rv, dict) and rv.get("passed") is False]
+    own = {f for rv in regions.values() if isinstance(rv, dict) for f in rv.get("failures") or []}
+    rest = [f for f in v.get("failures") or [] if isinstance(f, str) and f not in own]
+    items = []
+    if failing:
+        links = ", ".join(link(f"#verification-{rid}", str(rid)) for rid in failing)
+        items.append(f"<li>{len(failing)} of {len(regions)} regions fail: {links}</li>")
+    items += [f"<li>{esc(f)}</li>" for f in rest]
+    return f"<ul>{''.join(items)}</ul>" if items else ""
 
 
 def verdict_box(c: Ctx) -> str:
@@ -194,12 +229,11 @@ def verdict_box(c: Ctx) -> str:
         if is_num(v.get(key)):
             parts.append(f"{label} {fmt(v[key])}")
     cell = f" (z-map at {v['cell_mm']:g} mm cells)" if is_num(v.get("cell_mm")) else ""
-    fails = [f for f in v.get("failures") or [] if isinstance(f, str)]
-    more = f"<ul>{''.join(f'<li>{esc(f)}</li>' for f in fails)}</ul>" if fails else ""
     cls = "pass" if ok is True else "fail"
     return (
         f'<div class="box {cls}" id="verdict"><b>Simulated finish of the written G-code{esc(cell)}: '
-        f"{verdict}</b>: {esc(', '.join(parts))}. {link('#verification', 'Figures per region')}.{more}</div>"
+        f"{verdict}</b>: {esc(', '.join(parts))}. {link('#verification', 'Figures per region')}."
+        f"{_verdict_details(c, v)}</div>"
     )
 
 
@@ -482,19 +516,19 @@ def classification_section(c: Ctx) -> str:
 Spec = tuple[Column, Callable[[Ctx], bool], Callable[[Ctx, int, RegionRecord], str]]
 
 
-def _always(_c: Ctx) -> bool:
+def always(_c: Ctx) -> bool:
     return True
 
 
-def _any_extra(key: str):
+def any_extra(key: str):
     return lambda c: any(key in r.extra for r in c.man.regions)
 
 
-def _any_cam(key: str):
+def any_cam(key: str):
     return lambda c: any(key in (r.cam or {}) for r in c.man.regions)
 
 
-def _cam_num(key: str, **kw):
+def cam_num(key: str, **kw):
     return lambda c, i, r: num_cell((r.cam or {}).get(key), f"regions.{i}.cam.{key}", **kw)
 
 
@@ -527,27 +561,27 @@ def _radius_cell(c: Ctx, i: int, r: RegionRecord) -> str:
 REGION_COLUMNS: list[Spec] = [
     (
         Column("region", "the region's id: its STEP product, face, G-code and DXF carry it"),
-        _always,
+        always,
         lambda c, i, r: text_cell(r.id, f"regions.{i}.id"),
     ),
     (
         Column("kind", "the kind the region was made for: convex (incl. planar), concave or saddle"),
-        _always,
+        always,
         _kind_cell,
     ),
     (
         Column("area (mm²)", "surface area of the region's face"),
-        _always,
+        always,
         lambda c, i, r: num_cell(r.area_mm2, f"regions.{i}.area_mm2", digits=6),
     ),
     (
         Column("plan area (mm²)", "area of the region's xy outline (its DXF boundary), holes subtracted"),
-        _any_extra("area_xy_mm2"),
+        any_extra("area_xy_mm2"),
         lambda c, i, r: num_cell(r.extra.get("area_xy_mm2"), f"regions.{i}.area_xy_mm2", digits=6),
     ),
     (
         Column("points", "input points in the region"),
-        _always,
+        always,
         lambda c, i, r: num_cell(r.points, f"regions.{i}.points"),
     ),
     (
@@ -555,7 +589,7 @@ REGION_COLUMNS: list[Spec] = [
             "purity",
             f"share of the region's points whose own kind is the region's; flagged ⚠ below {PURITY_FLAG:g}",
         ),
-        _always,
+        always,
         _purity_cell,
     ),
     (
@@ -564,20 +598,20 @@ REGION_COLUMNS: list[Spec] = [
             "smallest radius of concave (tool-side) curvature in the region: a "
             "ball with a larger radius gouges there; — where it curves nowhere concavely",
         ),
-        _always,
+        always,
         _radius_cell,
     ),
 ]
 
 
-def _rows(c: Ctx, specs: list[Spec]) -> tuple[list[Column], list[list[str]]]:
+def table_rows(c: Ctx, specs: list[Spec]) -> tuple[list[Column], list[list[str]]]:
     used = [s for s in specs if s[1](c)]
     rows = [[s[2](c, i, r) for s in used] for i, r in enumerate(c.man.regions)]
     return [s[0] for s in used], rows
 
 
 def regions_section(c: Ctx) -> str:
-    cols, rows = _rows(c, REGION_COLUMNS)
+    cols, rows = table_rows(c, REGION_COLUMNS)
     low = sum(r.purity < PURITY_FLAG for r in c.man.regions)
     note = (
         f'<p class="note">⚠ {low} region{"s" if low != 1 else ""} below {PURITY_FLAG:g} purity.</p>'
