@@ -37,15 +37,37 @@ def synthetic(n_side: int, n_regions: int, seed: int = 0) -> PlotData:
     sites = rng.uniform(0, 100, (n_regions, 2))
     region = cKDTree(sites).query(np.column_stack([u, v]), workers=-1)[1]
     kinds = ("convex", "concave", "saddle")
-    regions = tuple(RegionRecord(id=f"R{i + 1:03d}", kind=kinds[i % 3], area_mm2=1.0, points=1, purity=0.9,
-                                 min_radius_of_curvature_mm=None, centroid_uv=[float(a) for a in sites[i]],
-                                 outline_uv=[]) for i in range(n_regions))
+    regions = tuple(
+        RegionRecord(
+            id=f"R{i + 1:03d}",
+            kind=kinds[i % 3],
+            area_mm2=1.0,
+            points=1,
+            purity=0.9,
+            min_radius_of_curvature_mm=None,
+            centroid_uv=[float(a) for a in sites[i]],
+            outline_uv=[],
+        )
+        for i in range(n_regions)
+    )
     z = np.sin(u / 7.0) * np.cos(v / 9.0)
-    man = Manifest(input={"path": "synthetic", "points": u.size}, fit={}, surface_area_mm2=1e4,
-                   regions=regions, classification={"planar_curvature_per_mm": 1.4e-3})
-    return PlotData(manifest=man, u=u, v=v, kind_code=np.asarray(region % 3), region_code=np.asarray(region),
-                    columns={"K": z * 1e-3, "H": z * 1e-2, "z": z, "z_fit": z * 0.999},
-                    grid=detect_grid(np.column_stack([u, v])), colours=dict(KIND_COLOURS))
+    man = Manifest(
+        input={"path": "synthetic", "points": u.size},
+        fit={},
+        surface_area_mm2=1e4,
+        regions=regions,
+        classification={"planar_curvature_per_mm": 1.4e-3},
+    )
+    return PlotData(
+        manifest=man,
+        u=u,
+        v=v,
+        kind_code=np.asarray(region % 3),
+        region_code=np.asarray(region),
+        columns={"K": z * 1e-3, "H": z * 1e-2, "z": z, "z_fit": z * 0.999},
+        grid=detect_grid(np.column_stack([u, v])),
+        colours=dict(KIND_COLOURS),
+    )
 
 
 def best(f, repeat: int) -> float:
@@ -99,8 +121,10 @@ def bench_synthetic(repeat: int) -> None:
             tp, tl = plots_and_labels(d, Path(tmp) / "plots", repeat)
             plots = write_plots(d, Path(tmp) / "plots")
             tpage = best(lambda d=d, p=plots, f=Path(tmp): render_page(d.manifest, d, f, p), repeat)
-        print(f"synthetic {n_side}x{n_side} ({d.n:.1e} points), {k:3d} regions: plots {tp:6.3f} s, page "
-              f"{tpage * 1e3:6.1f} ms, labels {tl * 1e3:6.1f} ms ({tl / tp:5.1%} of the plots)")
+        print(
+            f"synthetic {n_side}x{n_side} ({d.n:.1e} points), {k:3d} regions: plots {tp:6.3f} s, page "
+            f"{tpage * 1e3:6.1f} ms, labels {tl * 1e3:6.1f} ms ({tl / tp:5.1%} of the plots)"
+        )
 
 
 def bench_outdirs(outdirs: list[str], repeat: int) -> None:

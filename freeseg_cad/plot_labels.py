@@ -59,7 +59,7 @@ def box_sums(mask: np.ndarray, hh: int, hw: int) -> np.ndarray:
     p = np.pad(mask.astype(np.int64), ((hh, hh), (hw, hw)))
     s = np.zeros((p.shape[0] + 1, p.shape[1] + 1), np.int64)
     s[1:, 1:] = p.cumsum(0).cumsum(1)
-    return s[H:H + ny, W:W + nx] - s[:ny, W:W + nx] - s[H:H + ny, :nx] + s[:ny, :nx]
+    return s[H : H + ny, W : W + nx] - s[:ny, W : W + nx] - s[H : H + ny, :nx] + s[:ny, :nx]
 
 
 def _depth(lab: np.ndarray) -> np.ndarray:
@@ -102,7 +102,7 @@ class _Grid:
         return row, col
 
     def take(self, row: int, col: int, hh: int, hw: int) -> tuple[float, float, float, float]:
-        self.taken[max(row - hh, 0):row + hh + 1, max(col - hw, 0):col + hw + 1] = True
+        self.taken[max(row - hh, 0) : row + hh + 1, max(col - hw, 0) : col + hw + 1] = True
         u0, v0 = self.extent[0] + (col - hw) * self.du, self.extent[2] + (row - hh) * self.dv
         return u0, u0 + (2 * hw + 1) * self.du, v0, v0 + (2 * hh + 1) * self.dv
 
@@ -148,8 +148,9 @@ def _beside(g: _Grid, anchor: tuple[int, int], hh: int, hw: int, reach: float) -
     return r0 + k // ok.shape[1], c0 + k % ok.shape[1]
 
 
-def place_labels(lab: np.ndarray, extent, sizes_mm, *, preferred=None,
-                 reach_cells: float | None = None) -> list[LabelPlacement | None]:
+def place_labels(
+    lab: np.ndarray, extent, sizes_mm, *, preferred=None, reach_cells: float | None = None
+) -> list[LabelPlacement | None]:
     """Place every region's label without overlaps.
 
     Parameters
@@ -174,8 +175,10 @@ def place_labels(lab: np.ndarray, extent, sizes_mm, *, preferred=None,
     lab = np.asarray(lab)
     g = _Grid(lab, tuple(float(e) for e in extent), np.zeros(lab.shape, bool))
     depth = _depth(lab)
-    halves = [(max(int(math.ceil(h / g.dv / 2.0 - 0.5)), 0), max(int(math.ceil(w / g.du / 2.0 - 0.5)), 0))
-              for w, h in sizes_mm]
+    halves = [
+        (max(int(math.ceil(h / g.dv / 2.0 - 0.5)), 0), max(int(math.ceil(w / g.du / 2.0 - 0.5)), 0))
+        for w, h in sizes_mm
+    ]
     out: list[LabelPlacement | None] = [None] * len(halves)
     outside = []
     for i, (hh, hw) in enumerate(halves):

@@ -125,10 +125,16 @@ def data_from_result(manifest: Manifest, res) -> PlotData:
 
         grid = detect_grid(uv)
     c = res.curvature
-    return PlotData(manifest=manifest, u=uv[:, 0], v=uv[:, 1],
-                    kind_code=np.asarray(res.kinds, dtype=np.int64), region_code=region_code,
-                    columns={"K": c.K, "H": c.H, "z": res.cloud.points[:, 2], "z_fit": res.fit.z_fit},
-                    grid=grid, colours=dict(KIND_COLOURS))
+    return PlotData(
+        manifest=manifest,
+        u=uv[:, 0],
+        v=uv[:, 1],
+        kind_code=np.asarray(res.kinds, dtype=np.int64),
+        region_code=region_code,
+        columns={"K": c.K, "H": c.H, "z": res.cloud.points[:, 2], "z_fit": res.fit.z_fit},
+        grid=grid,
+        colours=dict(KIND_COLOURS),
+    )
 
 
 def data_from_csv(manifest: Manifest, path: Path) -> PlotData:
@@ -145,8 +151,13 @@ def data_from_csv(manifest: Manifest, path: Path) -> PlotData:
     numeric, text = _read_table(Path(path), PLOTTED_COLUMNS)
     u, v = numeric["u"], numeric["v"]
     kinds = _lookup({k: i for i, k in enumerate(KINDS)})
-    return PlotData(manifest=manifest, u=u, v=v,
-                    kind_code=_decode(text["kind"], kinds).astype(np.int64),
-                    region_code=_decode(text["region"], _region_lookup(manifest)).astype(np.int64),
-                    columns={k: numeric[k] for k in ("K", "H", "z", "z_fit") if k in numeric},
-                    grid=detect_grid(np.column_stack([u, v])), colours=dict(KIND_COLOURS))
+    return PlotData(
+        manifest=manifest,
+        u=u,
+        v=v,
+        kind_code=_decode(text["kind"], kinds).astype(np.int64),
+        region_code=_decode(text["region"], _region_lookup(manifest)).astype(np.int64),
+        columns={k: numeric[k] for k in ("K", "H", "z", "z_fit") if k in numeric},
+        grid=detect_grid(np.column_stack([u, v])),
+        colours=dict(KIND_COLOURS),
+    )

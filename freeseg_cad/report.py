@@ -44,37 +44,70 @@ from .report_sections import (
     warnings_box,
 )
 
-__all__ = ["write_report", "rebuild_report", "render_page", "read_points_table", "PlotData", "PLOT_FILES",
-           "REQUIRED_COLUMNS", "KIND_COLOURS", "CAPTIONS"]
+__all__ = [
+    "write_report",
+    "rebuild_report",
+    "render_page",
+    "read_points_table",
+    "PlotData",
+    "PLOT_FILES",
+    "REQUIRED_COLUMNS",
+    "KIND_COLOURS",
+    "CAPTIONS",
+]
 
 _REWRITE = "rewrite the OUTDIR with `freeseg segment`"
 
 #: Title and caption of every plot on the page.
 CAPTIONS = {  # file: (title, caption)
-    "kind_map.png": ("Kinds", "Convex (including planar), concave and saddle points, from the signs of "
-                     "K and H of the fitted surface."),
-    "regions.png": ("Regions", "Region boundaries (Voronoi cells of the sites, merged per kind in the "
-                    "refined mode) over the kind map, with the region ids; a label that does not fit in its "
-                    "region stands beside it on a leader line. With many regions the labels are the ids' "
-                    "numbers (R07 is 7)."),
-    "residual.png": ("Material left", "The simulated finish of the written G-code: material left above the "
-                     "fitted surface after all region programs (legend: gouges, scallop classes, uncut), "
-                     "beside the region map."),
-    "clusters.png": ("Clusters", "Every point in the shade of its nearest cluster centre of its own kind "
-                     "(its largest fuzzy membership: the clustering runs on u, v), and the centres, "
-                     "coloured by kind."),
-    "tools.png": ("Tools", "The ball-end mill chosen for every region (gouge-free: its radius stays under "
-                  "the region's smallest concave radius)."),
-    "comparison.png": ("Segmented vs the baselines", "Tool path length and finishing time (minutes) of each "
-                       "way to finish the whole part against the regions with their own tools (stacked per "
-                       "region, coloured by kind); the percentages are what segmenting saves against each "
-                       "(negative: it takes longer)."),
-    "K_map.png": ("Gaussian curvature", "K = k1 k2 of the fitted surface at every point (1/mm²); saddles "
-                  "are K < 0."),
-    "H_map.png": ("Mean curvature", "H = (k1 + k2) / 2 (1/mm), positive where the surface is concave "
-                  "(upward normal)."),
-    "deviation.png": ("Fit deviation", "Measured z minus the fitted surface at every point (µm): noise "
-                      "should look like noise."),
+    "kind_map.png": (
+        "Kinds",
+        "Convex (including planar), concave and saddle points, from the signs of "
+        "K and H of the fitted surface.",
+    ),
+    "regions.png": (
+        "Regions",
+        "Region boundaries (Voronoi cells of the sites, merged per kind in the "
+        "refined mode) over the kind map, with the region ids; a label that does not fit in its "
+        "region stands beside it on a leader line. With many regions the labels are the ids' "
+        "numbers (R07 is 7).",
+    ),
+    "residual.png": (
+        "Material left",
+        "The simulated finish of the written G-code: material left above the "
+        "fitted surface after all region programs (legend: gouges, scallop classes, uncut), "
+        "beside the region map.",
+    ),
+    "clusters.png": (
+        "Clusters",
+        "Every point in the shade of its nearest cluster centre of its own kind "
+        "(its largest fuzzy membership: the clustering runs on u, v), and the centres, "
+        "coloured by kind.",
+    ),
+    "tools.png": (
+        "Tools",
+        "The ball-end mill chosen for every region (gouge-free: its radius stays under "
+        "the region's smallest concave radius).",
+    ),
+    "comparison.png": (
+        "Segmented vs the baselines",
+        "Tool path length and finishing time (minutes) of each "
+        "way to finish the whole part against the regions with their own tools (stacked per "
+        "region, coloured by kind); the percentages are what segmenting saves against each "
+        "(negative: it takes longer).",
+    ),
+    "K_map.png": (
+        "Gaussian curvature",
+        "K = k1 k2 of the fitted surface at every point (1/mm²); saddles are K < 0.",
+    ),
+    "H_map.png": (
+        "Mean curvature",
+        "H = (k1 + k2) / 2 (1/mm), positive where the surface is concave (upward normal).",
+    ),
+    "deviation.png": (
+        "Fit deviation",
+        "Measured z minus the fitted surface at every point (µm): noise should look like noise.",
+    ),
 }
 
 
@@ -84,19 +117,39 @@ def render_page(man: Manifest, d: PlotData, folder: Path, plots: list[str]) -> s
     Links are made to the files that exist in ``folder`` now.
     """
     c = Ctx(man=man, d=d, folder=Path(folder), plots=tuple((f, *CAPTIONS[f]) for f in plots))
-    parts = [kpis(c), warnings_box(c), verdict_box(c), files_box(c), machining_section(c),
-             input_fit_section(c), classification_section(c), regions_section(c), finishing_section(c),
-             comparison_section(c), verification_section(c), plots_section(c), runtime_section(c), footer(c)]
+    parts = [
+        kpis(c),
+        warnings_box(c),
+        verdict_box(c),
+        files_box(c),
+        machining_section(c),
+        input_fit_section(c),
+        classification_section(c),
+        regions_section(c),
+        finishing_section(c),
+        comparison_section(c),
+        verification_section(c),
+        plots_section(c),
+        runtime_section(c),
+        footer(c),
+    ]
     name = str(man.input.get("path") or "")
     name = Path(name).name if name and not name.startswith("<") else "in-memory cloud"
     kinds = {k: sum(1 for r in man.regions if r.kind == k) for k in KINDS}
-    subtitle = (f"{man.input.get('points', d.n)} points, {len(man.regions)} regions "
-                f"({', '.join(f'{v} {k}' for k, v in kinds.items())})")
+    subtitle = (
+        f"{man.input.get('points', d.n)} points, {len(man.regions)} regions "
+        f"({', '.join(f'{v} {k}' for k, v in kinds.items())})"
+    )
     return page(f"freeseg_cad report: {name}", subtitle, [p for p in parts if p])
 
 
-def write_report(folder: str | Path, manifest: Manifest | dict, res=None, *,
-                 residual: Callable[[Path], object] | None = None) -> Path:
+def write_report(
+    folder: str | Path,
+    manifest: Manifest | dict,
+    res=None,
+    *,
+    residual: Callable[[Path], object] | None = None,
+) -> Path:
     """Write ``folder/report.html`` and ``folder/plots/*.png``.
 
     Parameters
@@ -158,8 +211,10 @@ def rebuild_report(outdir: str | Path) -> Path:
     d = data_from_csv(man, out / "points.csv")
     n = man.input.get("points")
     if isinstance(n, int) and n != d.n:
-        raise InputError(f"{out / 'points.csv'}: {d.n} rows but manifest.json says {n} points; "
-                         "the two files are from different runs: " + _REWRITE)
+        raise InputError(
+            f"{out / 'points.csv'}: {d.n} rows but manifest.json says {n} points; "
+            "the two files are from different runs: " + _REWRITE
+        )
     old_residual = out / "plots" / "residual.png"
     keep = (lambda p: shutil.copyfile(old_residual, p)) if old_residual.is_file() else None
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out))

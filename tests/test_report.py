@@ -276,13 +276,15 @@ def test_warnings_box_links_regions(run, tmp_path):
     assert 'id="warnings"' not in (plain / "report.html").read_text()
 
     def many(m):  # one code in every region (a failed simulation): one entry that opens onto all of them
-        m["warnings"] = [{"code": "verify_failed", "message": f"fails in {r['id']}", "region": r["id"]}
-                         for r in m["regions"]] + [{"code": "fit_above_noise", "message": "x", "region": None}]
+        m["warnings"] = [
+            {"code": "verify_failed", "message": f"fails in {r['id']}", "region": r["id"]}
+            for r in m["regions"]
+        ] + [{"code": "fit_above_noise", "message": "x", "region": None}]
 
     folded, m = _variant(run, tmp_path, many, "many")
     html = (folded / "report.html").read_text()
-    box = html[html.index('id="warnings"'):]
-    box = box[:box.index("</div>")]
+    box = html[html.index('id="warnings"') :]
+    box = box[: box.index("</div>")]
     n = len(m["regions"])
     assert f"<summary>{n} × " in box and box.count("<li>") == n + 2  # the group, its n warnings, the other
     assert all(f"fails in {r['id']}" in box and f'href="#region-{r["id"]}"' in box for r in m["regions"])
@@ -348,8 +350,8 @@ def test_verification_verdict_and_figures(run, tmp_path):
         assert f"verification-{r['id']}" in p.ids
     assert {"verification.max_gouge_mm", "verification.whole.max_gouge_mm"} <= checked
     assert "scallop p99 0.080 mm" in html  # what fails, said
-    verdict = html[html.index('id="verdict"'):]
-    verdict = verdict[:verdict.index("</div>")]
+    verdict = html[html.index('id="verdict"') :]
+    verdict = verdict[: verdict.index("</div>")]
     assert f'1 of {len(m["regions"])} regions fail: <a href="#verification-{bad}"' in verdict
     assert "No residual-material map" in html  # nothing drawn without the simulation's map
     good, _ = _variant(run, tmp_path, lambda m: m.update(verification=_verification(m, fail=None)), "good")
