@@ -313,6 +313,6 @@ def write_outdir(
             except ImportError:  # no matplotlib
                 pass
             else:
-                write_report(tmp, doc, res)
+                write_report(tmp, man, res)
                 progress("wrote report.html and plots/")
     return out
