@@ -17,10 +17,15 @@ through the OCP binding.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 __all__ = ["BSplineSurface", "basis_matrix", "greville"]
+
+#: The ``format`` and ``version`` keys of :meth:`BSplineSurface.save`'s file.
+SURFACE_FORMAT = "freeseg-surface"
+SURFACE_VERSION = 1
 
 _DERIVS = {"S": (0, 0), "Su": (1, 0), "Sv": (0, 1), "Suu": (2, 0), "Suv": (1, 1), "Svv": (0, 2)}
 
@@ -114,6 +119,74 @@ class BSplineSurface:
         poles[..., 1] = gv[None, :]
         poles[..., 2] = z
         return cls(ku, kv, int(degree_u), int(degree_v), poles)
+
+    # -- files ----------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write the surface as an uncompressed ``.npz``: knots, degrees and poles, exactly.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write (any name; no ``.npz`` is appended). Written beside itself and
+            moved into place, so a reader never sees half a file.
+
+        Returns
+        -------
+        Path
+
+        Notes
+        -----
+        Keys: ``format`` (``"freeseg-surface"``), ``version`` (1), ``knots_u``, ``knots_v``
+        (float64), ``degree_u``, ``degree_v`` (int), ``poles`` ((nu, nv, 3) float64, mm). Every
+        array keeps its float64 bits, so :meth:`load` gives back an equal surface.
+        """
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp")
+        try:
+            with open(tmp, "wb") as f:
+                np.savez(f, format=np.array(SURFACE_FORMAT), version=np.array(SURFACE_VERSION),
+                         knots_u=np.asarray(self.knots_u, np.float64),
+                         knots_v=np.asarray(self.knots_v, np.float64),
+                         degree_u=np.array(self.degree_u), degree_v=np.array(self.degree_v),
+                         poles=np.asarray(self.poles, np.float64))
+            tmp.replace(path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> BSplineSurface:
+        """Read a surface written by :meth:`save`.
+
+        Raises
+        ------
+        InputError
+            The file is missing, is not an ``.npz`` of this format, or its arrays disagree (the
+            message names the file and what is wrong).
+        """
+        from .errors import InputError
+
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"{path}: no such surface file (freeseg segment writes surface.npz into OUTDIR)")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{path}: not a surface .npz ({exc})") from exc
+        if str(data.get("format", "")) != SURFACE_FORMAT:
+            raise InputError(f"{path}: not a freeseg surface (format key missing or wrong)")
+        if int(data.get("version", -1)) != SURFACE_VERSION:
+            raise InputError(f"{path}: surface format version {data.get('version')} is not {SURFACE_VERSION}")
+        missing = [k for k in ("knots_u", "knots_v", "degree_u", "degree_v", "poles") if k not in data]
+        if missing:
+            raise InputError(f"{path}: the surface file lacks {', '.join(missing)}")
+        try:
+            return cls(np.asarray(data["knots_u"], float), np.asarray(data["knots_v"], float),
+                       int(data["degree_u"]), int(data["degree_v"]), np.asarray(data["poles"], float))
+        except ValueError as exc:
+            raise InputError(f"{path}: inconsistent surface: {exc}") from exc
 
     # -- properties -----------------------------------------------------------------------------
     @property

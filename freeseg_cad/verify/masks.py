@@ -1,0 +1,129 @@
+"""Which grid nodes lie in which region: the regions' xy polygons rasterised with shapely.
+
+Each region's polygon (outer ring, then holes; closed, boundary included) is cut by the grid's
+rows (one ``LineString`` per row, intersected in one vectorised shapely call); the pieces of each
+row are the spans of nodes inside. A node on a shared boundary belongs to both neighbours, and the
+nodes on the part's own edges belong to the part: the figures along the edges are what the edge
+check is about.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from .zmap import Grid
+
+__all__ = ["RegionMask", "region_masks", "part_mask", "edge_band"]
+
+_TOL_MM = 1e-6  # the manifest's outlines are rounded to 1e-6 mm
+
+
+@dataclass(frozen=True)
+class RegionMask:
+    """The nodes of one region: ``mask`` on the window ``[row0:row0 + h, col0:col0 + w]``."""
+
+    row0: int
+    col0: int
+    mask: np.ndarray
+
+    def window(self, full: np.ndarray) -> np.ndarray:
+        h, w = self.mask.shape
+        return full[self.row0 : self.row0 + h, self.col0 : self.col0 + w]
+
+    def values(self, full: np.ndarray) -> np.ndarray:
+        """The region's nodes' values of a full-grid array, (n,)."""
+        return self.window(full)[self.mask]
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.mask.sum())
+
+
+def _polygon(name: str, rings: Sequence):
+    import shapely
+
+    try:
+        rs = [np.asarray(r, float).reshape(-1, 2) for r in rings]
+        poly = shapely.Polygon(rs[0], rs[1:])
+    except (ValueError, IndexError, TypeError) as exc:
+        raise InputError(f"region {name}: its outline is not a list of [x, y] rings ({exc})") from exc
+    if poly.is_empty or poly.area <= 0:
+        raise InputError(f"region {name}: its outline encloses no area")
+    if not poly.is_valid:
+        poly = shapely.make_valid(poly)
+    return poly
+
+
+def _mask(grid: Grid, name: str, rings: Sequence) -> RegionMask:
+    import shapely
+
+    poly = _polygon(name, rings)
+    x0, y0, x1, y1 = poly.bounds
+    j0 = max(int(np.ceil((y0 - grid.y0) / grid.dy - 1e-6)), 0)
+    j1 = min(int(np.floor((y1 - grid.y0) / grid.dy + 1e-6)), grid.ny - 1)
+    i0 = max(int(np.ceil((x0 - grid.x0) / grid.dx - 1e-6)), 0)
+    i1 = min(int(np.floor((x1 - grid.x0) / grid.dx + 1e-6)), grid.nx - 1)
+    if j1 < j0 or i1 < i0:
+        return RegionMask(0, 0, np.zeros((0, 0), bool))
+    ys = grid.ys[j0 : j1 + 1]
+    ys = np.clip(ys, y0, y1)  # a row a rounding error off the polygon's top or bottom edge is on it
+    pts = np.stack(
+        [
+            np.column_stack([np.full(len(ys), x0 - 1.0), ys]),
+            np.column_stack([np.full(len(ys), x1 + 1.0), ys]),
+        ],
+        axis=1,
+    )
+    rows = shapely.linestrings(pts)
+    cut = shapely.intersection(rows, poly)
+    parts, row = shapely.get_parts(cut, return_index=True)
+    b = shapely.bounds(parts)
+    ok = np.isfinite(b).all(axis=1)
+    row, b = row[ok], b[ok]
+    h, w = j1 - j0 + 1, i1 - i0 + 1
+    lo = np.ceil((b[:, 0] - _TOL_MM - grid.x0) / grid.dx - 1e-9).astype(np.int64) - i0
+    hi = np.floor((b[:, 2] + _TOL_MM - grid.x0) / grid.dx + 1e-9).astype(np.int64) - i0
+    lo, hi = np.clip(lo, 0, w), np.clip(hi, -1, w - 1)
+    keep = hi >= lo
+    diff = np.zeros((h, w + 1), np.int32)
+    np.add.at(diff, (row[keep], lo[keep]), 1)
+    np.add.at(diff, (row[keep], hi[keep] + 1), -1)
+    return RegionMask(j0, i0, np.cumsum(diff[:, :w], axis=1) > 0)
+
+
+def region_masks(grid: Grid, regions: Mapping[str, Sequence]) -> dict[str, RegionMask]:
+    """Rasterise each region's polygon on the grid's nodes.
+
+    Parameters
+    ----------
+    grid : Grid
+    regions : mapping of str -> sequence of (m, 2) rings
+        Region id -> outer ring then holes, xy mm (the manifest's ``outline_uv``).
+
+    Returns
+    -------
+    dict of str -> RegionMask
+    """
+    return {name: _mask(grid, name, rings) for name, rings in regions.items()}
+
+
+def part_mask(grid: Grid, masks: Mapping[str, RegionMask]) -> np.ndarray:
+    """(ny, nx) bool: the nodes in any region."""
+    out = np.zeros(grid.shape, bool)
+    for m in masks.values():
+        m.window(out)[...] |= m.mask
+    return out
+
+
+def edge_band(grid: Grid, part: np.ndarray, band_mm: float) -> np.ndarray:
+    """(ny, nx) bool: the part's nodes within ``band_mm`` of its outline (measured to the nearest node
+    outside the part, less one node spacing; the grid's border counts as outside)."""
+    from scipy.ndimage import distance_transform_edt
+
+    padded = np.pad(part, 1, constant_values=False)
+    dist = distance_transform_edt(padded, sampling=(grid.dy, grid.dx))[1:-1, 1:-1]
+    return part & (dist <= band_mm + min(grid.dx, grid.dy) * (1 + 1e-9))
