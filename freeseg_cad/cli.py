@@ -82,6 +82,14 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="rebuild report.html and plots/ of an OUTDIR")
     r.add_argument("outdir")
     r.add_argument("--verbose", action="store_true")
+
+    v = sub.add_parser("verify", help="simulate OUTDIR's G-code on its fitted surface: exit 0 pass, 1 fail")
+    v.add_argument("outdir")
+    v.add_argument("--cell-mm", type=_positive("--cell-mm"), default=None,
+                   help="z-map node spacing (default: from the scallop and the smallest ball)")
+    v.add_argument("--png", metavar="MAP.png", default=None, help="also write the residual-material map")
+    v.add_argument("--json", action="store_true", help="print the manifest's verification object instead")
+    v.add_argument("--verbose", action="store_true")
     return p
 
 
@@ -186,6 +194,27 @@ def _cmd_report(a) -> int:
     return 0
 
 
+def _cmd_verify(a) -> int:
+    import json
+
+    from .verify import render_residual, verify_outdir
+    from .verify.outdir import local_executor
+
+    with local_executor() as ex:
+        ver = verify_outdir(a.outdir, cell_mm=a.cell_mm, executor=ex)
+    if a.png:
+        render_residual(ver, a.png)
+    if a.json:
+        print(json.dumps(ver.to_json(), indent=2, allow_nan=False))
+    else:
+        from .verify.outdir import report_lines
+
+        print("\n".join(report_lines(ver)))
+    for n in ver.notices:
+        print(n.line(), file=sys.stderr)
+    return 0 if ver.passed else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``freeseg`` console script."""
     from .errors import FreesegError
@@ -194,7 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     a = parser.parse_args(argv)
     verbose = getattr(a, "verbose", False)
     try:
-        fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report}[a.command]
+        fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report,
+              "verify": _cmd_verify}[a.command]
         from .workers import sigterm_as_interrupt
 
         with sigterm_as_interrupt():  # for the whole command, like Ctrl-C: one line, exit 130

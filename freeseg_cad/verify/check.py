@@ -56,8 +56,10 @@ __all__ = [
 ]
 
 _MAX_NODES = 16_000_000
-_AGAINST = ("unmachined stock (fitted surface + stock_mm), whole ball along each G0 move except straight up; "
-            "where it touches that, the material the program's earlier moves left")
+_AGAINST = (
+    "unmachined stock (fitted surface + stock_mm), whole ball along each G0 move except straight up; "
+    "where it touches that, the material the program's earlier moves left"
+)
 _TOUCH_MM = 1e-6  # a ball this close to the material touches it (rounding), it does not cut
 
 
@@ -133,7 +135,13 @@ class RegionCheck:
 
 @dataclass(frozen=True)
 class ProgramCheck:
-    """One program's moves: its own gouge over the part and its rapids' clearance above the stock."""
+    """One program's moves: its own gouge over the part and its rapids' clearance above the stock.
+
+    ``min_rapid_clearance_mm`` is against the material at that moment (the unmachined stock less
+    what this program's earlier moves removed, see :func:`sweep_job`); ``min_rapid_stock_clearance_mm``
+    against the unmachined stock alone, the stricter rule (a retract traverse should clear it);
+    ``transfer_in_clearance_mm`` of the moves from the previous program's end into this one.
+    """
 
     name: str
     source: str
@@ -146,6 +154,7 @@ class ProgramCheck:
     worst_rapid_xy_mm: tuple[float, float] | None
     rapids_into_stock: int
     transfer_in_clearance_mm: float | None = None
+    min_rapid_stock_clearance_mm: float | None = None
 
     def to_json(self) -> dict:
         return {
@@ -159,6 +168,7 @@ class ProgramCheck:
             "worst_rapid_xy_mm": None if self.worst_rapid_xy_mm is None else list(self.worst_rapid_xy_mm),
             "rapids_into_stock": self.rapids_into_stock,
             "transfer_in_clearance_mm": _num(self.transfer_in_clearance_mm),
+            "min_rapid_stock_clearance_mm": _num(self.min_rapid_stock_clearance_mm),
         }
 
 
@@ -315,6 +325,8 @@ def sweep_job(
         ball rises out of where the ball already was and cannot meet material. +inf elsewhere.
     node : (n - 1, 2) int
         ``(j, i)`` of that least height (-1 where none).
+    stock_clearance : (n - 1,) float
+        The same against the unmachined stock alone (issue 11's rule for traverses).
     """
     tips = np.asarray(tips, float)
     radius = np.asarray(radius, float)
@@ -324,14 +336,15 @@ def sweep_job(
     if patch is not None and stock is not None:
         patch.lower_from(stock)
     if stock is None or not m:
-        return patch, clr, node
+        return patch, clr, node, clr.copy()
     d = np.diff(tips, axis=0)
     check = np.asarray(rapid, bool) & ~((d[:, 0] == 0) & (d[:, 1] == 0) & (d[:, 2] > 0))
     sel = np.nonzero(check)[0]
     if not len(sel):
-        return patch, clr, node
+        return patch, clr, node, clr.copy()
     pcs = capsule_pieces(tips[:-1][sel], tips[1:][sel], radius[sel], owner=sel)
     clr, node = min_clearance(grid, pcs, stock, m, where=part)
+    raw = clr.copy()
     low = np.nonzero(check & (clr < 0))[0]
     if len(low):
         cur, done = stock.copy(), 0
@@ -342,7 +355,7 @@ def sweep_job(
             pk = capsule_pieces(tips[k : k + 1], tips[k + 1 : k + 2], radius[k : k + 1], owner=np.array([k]))
             c, n = min_clearance(grid, pk, cur, m, where=part)
             clr[k], node[k] = c[k], n[k]
-    return patch, clr, node
+    return patch, clr, node, raw
 
 
 def _lower(grid: Grid, cur: np.ndarray, tips: np.ndarray, radius: np.ndarray) -> None:
@@ -536,7 +549,9 @@ def _collect(runs: _Runs, grid: Grid, progs: dict, order: tuple, whole: str, sta
     wh = state.stock.copy()
     checks = {}
     for name, p in progs.items():
-        patch, clr, node = runs.futures[name].result() if name in runs.futures else (None, np.zeros(0), None)
+        patch, clr, node, raw = (
+            runs.futures[name].result() if name in runs.futures else (None, np.zeros(0), None, np.zeros(0))
+        )
         runs.patches[name] = patch
         if patch is not None:
             if name in order:
@@ -545,11 +560,11 @@ def _collect(runs: _Runs, grid: Grid, progs: dict, order: tuple, whole: str, sta
                 patch.lower(wh)
         t_clr = None
         if name in runs.transfers:
-            tpatch, tclr, _ = runs.transfers[name].result()
+            tpatch, tclr, _, _ = runs.transfers[name].result()
             if tpatch is not None:
                 tpatch.lower(seg)
             t_clr = float(tclr.min()) if len(tclr) and np.isfinite(tclr.min()) else None
-        checks[name] = state.program_check(p, patch, clr, node, t_clr)
+        checks[name] = state.program_check(p, patch, clr, node, t_clr, raw)
     return seg, wh, checks
 
 
@@ -622,7 +637,7 @@ class _State:
             )
         return RegionCheck(rid, self.targets_mm[rid], f, alone, program, not fails, tuple(fails))
 
-    def program_check(self, p: NcProgram, patch: Patch | None, clr, node, t_clr) -> ProgramCheck:
+    def program_check(self, p: NcProgram, patch: Patch | None, clr, node, t_clr, raw) -> ProgramCheck:
         gouge = 0.0
         if patch is not None:
             h, w = patch.z.shape
@@ -640,8 +655,21 @@ class _State:
             into = int(np.count_nonzero(clr[fin] < -_TOUCH_MM))
         if t_clr is not None and t_clr < -_TOUCH_MM:
             into += 1
+        fin_raw = np.isfinite(raw) if len(raw) else np.zeros(0, bool)
+        stock_clr = float(raw[fin_raw].min()) if fin_raw.any() else None
         return ProgramCheck(
-            p.name, p.source, dict(p.tools_mm), p.n_moves, n_rapid, gouge, worst, line, xy, into, t_clr
+            p.name,
+            p.source,
+            dict(p.tools_mm),
+            p.n_moves,
+            n_rapid,
+            gouge,
+            worst,
+            line,
+            xy,
+            into,
+            t_clr,
+            stock_clr,
         )
 
     def run_check(self, material: np.ndarray, progs: list, rchecks: dict, *, transfers: bool) -> RunCheck:

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 from concurrent.futures import Executor
 from pathlib import Path
 
 from ..errors import InputError
 from .check import Targets, Verification, verify_programs
 
-__all__ = ["verify_outdir", "outdir_inputs"]
+__all__ = ["verify_outdir", "outdir_inputs", "local_executor", "report_lines"]
 
 
 def _load_manifest(out: Path) -> dict:
@@ -144,3 +146,62 @@ def verify_outdir(
     """
     kw = outdir_inputs(outdir)
     return verify_programs(**kw, cell_mm=cell_mm, targets=targets, executor=executor)
+
+
+@contextlib.contextmanager
+def local_executor(workers: int | None = None):
+    """A process pool on this machine's cores (``FREESEG_WORKERS`` caps it; 1: inline), shut down after.
+
+    Forks where :func:`freeseg_cad.workers.can_fork` allows it (Linux, one Python thread), else spawns.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from ..executor import InlineExecutor
+    from ..workers import can_fork
+
+    n = workers or int(os.environ.get("FREESEG_WORKERS") or 0) or min(os.cpu_count() or 1, 4)
+    if n <= 1:
+        yield InlineExecutor()
+        return
+    ex = ProcessPoolExecutor(max_workers=n, mp_context=get_context("fork" if can_fork() else "spawn"))
+    try:
+        yield ex
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def report_lines(ver: Verification) -> list[str]:
+    """The pass/fail line, then one line per region and per program with a problem (for the CLI)."""
+    out = [ver.summary()]
+    out.append(
+        f"{'region':8} {'target':>7} {'gouge µm':>9} {'p99 mm':>8} {'max mm':>8} {'uncut mm²':>10}  verdict"
+    )
+    for rid, r in ver.regions.items():
+        f = r.figures
+        out.append(
+            f"{rid:8} {r.target_scallop_mm:7.3f} {f.max_gouge_mm * 1000:9.1f} {f.scallop_p99_mm:8.4f} "
+            f"{f.scallop_max_mm:8.4f} {f.uncut_area_mm2:10.2f}  {'pass' if r.passed else 'FAIL'}"
+        )
+    for name, p in ver.programs.items():
+        bad = []
+        if p.rapids_into_stock:
+            bad.append(f"{p.rapids_into_stock} rapid(s) into the stock")
+        if p.min_rapid_clearance_mm is not None and p.min_rapid_clearance_mm < 0:
+            bad.append(
+                f"least rapid clearance {p.min_rapid_clearance_mm:.3f} mm at line {p.worst_rapid_line}"
+            )
+        if p.transfer_in_clearance_mm is not None and p.transfer_in_clearance_mm < 0:
+            bad.append(f"the transfer into it passes {p.transfer_in_clearance_mm:.3f} mm from the stock")
+        if bad:
+            out.append(f"{name}: " + "; ".join(bad))
+    if ver.whole is not None:
+        w = ver.whole
+        out.append(
+            f"whole.nc alone: {'PASS' if w.passed else 'FAIL'}: "
+            f"gouge {w.figures.max_gouge_mm * 1000:.1f} µm, "
+            f"p99 {w.figures.scallop_p99_mm:.4f} mm, uncut {w.figures.uncut_fraction:.3%}"
+        )
+    for f in ver.segmented.failures:
+        out.append(f"fail: {f}")
+    return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,8 +21,8 @@ def display_map(residual_mm: np.ndarray, *, gouge_mm: float, max_px: int = _MAX_
     py, px = (-ny) % b, (-nx) % b
     r = np.pad(residual_mm.astype(np.float64), ((0, py), (0, px)), constant_values=np.nan)
     blocks = r.reshape(r.shape[0] // b, b, r.shape[1] // b, b)
-    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
-        sup.filter(RuntimeWarning)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # blocks all outside the part
         hi = np.nanmax(blocks, axis=(1, 3))
         lo = np.nanmin(blocks, axis=(1, 3))
     return np.where(lo < -gouge_mm, lo, hi)
@@ -62,8 +63,7 @@ def render_residual(
     img = display_map(run.residual_mm, gouge_mm=t.gouge_mm)
     levels = [-1e9, -t.gouge_mm, 0.25 * h, 0.5 * h, h, t.scallop_factor * h, t.uncut_factor * h, 1e9]
     colours = ["#D55E00", "#DCEBF7", "#9CC5E8", "#4A90C8", "#0B3C78", "#E69F00", "#000000"]
-    cmap = ListedColormap(colours)
-    cmap.set_bad("white")
+    cmap = ListedColormap(colours).with_extremes(bad="white")
     norm = BoundaryNorm(levels, cmap.N)
     fig = Figure(figsize=(7.5, 6.6), dpi=110)
     FigureCanvasAgg(fig)
