@@ -53,6 +53,7 @@ __all__ = [
     "verify_programs",
     "choose_cell_mm",
     "sweep_job",
+    "window_job",
 ]
 
 _MAX_NODES = 16_000_000
@@ -342,8 +343,7 @@ def sweep_job(
     sel = np.nonzero(check)[0]
     if not len(sel):
         return patch, clr, node, clr.copy()
-    pcs = capsule_pieces(tips[:-1][sel], tips[1:][sel], radius[sel], owner=sel)
-    clr, node = min_clearance(grid, pcs, stock, m, where=part)
+    clr, node = _least_clearances(grid, tips, radius, sel, stock, part, m)
     raw = clr.copy()
     low = np.nonzero(check & (clr < 0))[0]
     if len(low):
@@ -356,6 +356,57 @@ def sweep_job(
             c, n = min_clearance(grid, pk, cur, m, where=part)
             clr[k], node[k] = c[k], n[k]
     return patch, clr, node, raw
+
+
+def _least_clearances(grid: Grid, tips, radius, sel, stock, part, m):
+    """Exact clearances above ``stock`` of the rapids ``sel`` that could touch it or be the least.
+
+    A rapid's ball never dips below its lowest tip, so ``min tip z - the highest stock near it`` (on
+    blocks of 16 x 16 nodes) bounds its clearance from below: rapids are evaluated exactly from
+    the lowest bound up, every one whose bound is under 0 or under the least clearance found; the
+    others keep +inf (they clear the stock by more than the least).
+    """
+    clr, node = np.full(m, np.inf), np.full((m, 2), -1, np.int64)
+    lb = np.minimum(tips[:-1][sel, 2], tips[1:][sel, 2]) - _local_max(grid, stock, part, tips, radius, sel)
+    order = np.argsort(lb)
+    best, start = np.inf, 0
+    while start < len(order):
+        stop = max(start + 32, int(np.searchsorted(lb[order], min(best, 0.0), side="right")))
+        batch = sel[order[start:stop]]
+        pcs = capsule_pieces(tips[:-1][batch], tips[1:][batch], radius[batch], owner=batch)
+        c, n = min_clearance(grid, pcs, stock, m, where=part)
+        clr[batch], node[batch] = c[batch], n[batch]
+        best = min(best, float(c[batch].min()))
+        start = stop
+        if start < len(order) and lb[order[start]] >= best:
+            break
+    return clr, node
+
+
+_BLOCK = 16
+
+
+def _local_max(grid: Grid, stock, part, tips, radius, sel) -> np.ndarray:
+    """Per rapid in ``sel``, the highest stock (on the part) over blocks covering its ball's xy box."""
+    b = _BLOCK
+    ny, nx = stock.shape
+    hi = np.where(part, stock, -np.inf) if part is not None else stock
+    pad = np.pad(hi, ((0, (-ny) % b), (0, (-nx) % b)), constant_values=-np.inf)
+    blocks = pad.reshape(pad.shape[0] // b, b, pad.shape[1] // b, b).max(axis=(1, 3))
+    p0, p1, r = tips[:-1][sel], tips[1:][sel], radius[sel]
+    x0, x1 = np.minimum(p0[:, 0], p1[:, 0]) - r, np.maximum(p0[:, 0], p1[:, 0]) + r
+    y0, y1 = np.minimum(p0[:, 1], p1[:, 1]) - r, np.maximum(p0[:, 1], p1[:, 1]) + r
+    bh, bw = blocks.shape
+    i0 = np.clip(np.floor((x0 - grid.x0) / grid.dx / b), 0, bw - 1).astype(int)
+    i1 = np.clip(np.floor((x1 - grid.x0) / grid.dx / b), 0, bw - 1).astype(int)
+    j0 = np.clip(np.floor((y0 - grid.y0) / grid.dy / b), 0, bh - 1).astype(int)
+    j1 = np.clip(np.floor((y1 - grid.y0) / grid.dy / b), 0, bh - 1).astype(int)
+    w, h = i1 - i0 + 1, j1 - j0 + 1
+    cnt = w * h
+    rep = np.repeat(np.arange(len(sel)), cnt)
+    off = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    vals = blocks[j0[rep] + off // w[rep], i0[rep] + off % w[rep]]
+    return np.maximum.reduceat(vals, np.cumsum(cnt) - cnt) if len(vals) else np.full(len(sel), -np.inf)
 
 
 def _lower(grid: Grid, cur: np.ndarray, tips: np.ndarray, radius: np.ndarray) -> None:
@@ -528,20 +579,68 @@ class _Runs:
     patches: dict = field(default_factory=dict)
 
 
+def window_job(
+    grid: Grid,
+    tips: np.ndarray,
+    radius: np.ndarray,
+    rapid: np.ndarray,
+    stock: np.ndarray,
+    part: np.ndarray,
+    row0: int,
+    col0: int,
+):
+    """:func:`sweep_job` on the window ``[row0:, col0:]`` of ``grid`` that ``stock`` and ``part``
+    cover (what a worker is sent), with the results in ``grid``'s node numbers."""
+    h, w = stock.shape
+    sub = Grid(grid.x0 + col0 * grid.dx, grid.y0 + row0 * grid.dy, grid.dx, grid.dy, w, h)
+    patch, clr, node, raw = sweep_job(sub, tips, radius, rapid, stock, part)
+    if patch is not None:
+        patch = Patch(patch.row0 + row0, patch.col0 + col0, patch.z)
+    node = np.where(node >= 0, node + np.array([row0, col0]), -1)
+    return patch, clr, node, raw
+
+
+def _window(grid: Grid, tips: np.ndarray, radius: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The nodes within the largest ball's reach of the polyline's xy box (rows, columns; inclusive)."""
+    r = float(np.max(radius)) + 2 * grid.cell_mm
+    x0, y0 = tips[:, 0].min() - r, tips[:, 1].min() - r
+    x1, y1 = tips[:, 0].max() + r, tips[:, 1].max() + r
+    c0, c1 = (
+        max(int(np.floor((x0 - grid.x0) / grid.dx)), 0),
+        min(int(np.ceil((x1 - grid.x0) / grid.dx)), grid.nx - 1),
+    )
+    r0, r1 = (
+        max(int(np.floor((y0 - grid.y0) / grid.dy)), 0),
+        min(int(np.ceil((y1 - grid.y0) / grid.dy)), grid.ny - 1),
+    )
+    return None if c1 < c0 or r1 < r0 else (r0, r1, c0, c1)
+
+
+def _job(executor: Executor, grid: Grid, tips, radius, rapid, stock, part):
+    win = _window(grid, tips, radius)
+    if win is None:
+        return None
+    r0, r1, c0, c1 = win
+    sl = (slice(r0, r1 + 1), slice(c0, c1 + 1))
+    return executor.submit(window_job, grid, tips, radius, rapid, stock[sl].copy(), part[sl].copy(), r0, c0)
+
+
 def _submit(executor: Executor, grid: Grid, progs: dict, order: tuple, stock, part) -> _Runs:
-    """One job per program, one per transfer from a program's end into the next one's lead-in."""
+    """One job per program, one per transfer from a program's end into the next one's lead-in; each
+    is sent only the window of stock its ball can reach."""
     futs, trans = {}, {}
     for name, p in progs.items():
         if p.n_moves:
-            futs[name] = executor.submit(sweep_job, grid, p.tip_mm, p.radius_mm, p.rapid, stock, part)
+            futs[name] = _job(executor, grid, p.tip_mm, p.radius_mm, p.rapid, stock, part)
     for prev, nxt in zip(order[:-1], order[1:], strict=True):
         a, b = progs[prev], progs[nxt]
         if not len(a.tip_mm) or not len(b.lead_in_mm):
             continue
         tips = transfer_polyline(a.tip_mm[-1], b.lead_in_mm)
-        r = b.lead_in_radius_mm
-        trans[nxt] = executor.submit(sweep_job, grid, tips, r, b.lead_in_rapid, stock, part)
-    return _Runs(futs, trans)
+        trans[nxt] = _job(executor, grid, tips, b.lead_in_radius_mm, b.lead_in_rapid, stock, part)
+    return _Runs(
+        {k: f for k, f in futs.items() if f is not None}, {k: f for k, f in trans.items() if f is not None}
+    )
 
 
 def _collect(runs: _Runs, grid: Grid, progs: dict, order: tuple, whole: str, state: _State):
@@ -566,6 +665,21 @@ def _collect(runs: _Runs, grid: Grid, progs: dict, order: tuple, whole: str, sta
             t_clr = float(tclr.min()) if len(tclr) and np.isfinite(tclr.min()) else None
         checks[name] = state.program_check(p, patch, clr, node, t_clr, raw)
     return seg, wh, checks
+
+
+def _alone(stock: np.ndarray, own: Patch, m: RegionMask) -> np.ndarray:
+    """The stock after one patch, valid on the region's window (a full-size array filled there only)."""
+    mat = np.empty_like(stock)
+    h, w = m.mask.shape
+    win = (slice(m.row0, m.row0 + h), slice(m.col0, m.col0 + w))
+    mat[win] = stock[win]
+    ph, pw = own.z.shape
+    r0, r1 = max(m.row0, own.row0), min(m.row0 + h, own.row0 + ph)
+    c0, c1 = max(m.col0, own.col0), min(m.col0 + w, own.col0 + pw)
+    if r1 > r0 and c1 > c0:
+        sub = mat[r0:r1, c0:c1]
+        np.minimum(sub, own.z[r0 - own.row0 : r1 - own.row0, c0 - own.col0 : c1 - own.col0], out=sub)
+    return mat
 
 
 @dataclass
@@ -623,9 +737,7 @@ class _State:
         f = self.figures(material, m)
         alone = None
         if own is not None:
-            mat = self.stock.copy()
-            own.lower(mat)
-            alone = self.figures(mat, m)
+            alone = self.figures(_alone(self.stock, own, m), m)
         t = self.targets
         fails = []
         if f.max_gouge_mm > t.gouge_mm:

@@ -120,10 +120,14 @@ def part_mask(grid: Grid, masks: Mapping[str, RegionMask]) -> np.ndarray:
 
 
 def edge_band(grid: Grid, part: np.ndarray, band_mm: float) -> np.ndarray:
-    """(ny, nx) bool: the part's nodes within ``band_mm`` of its outline (measured to the nearest node
-    outside the part, less one node spacing; the grid's border counts as outside)."""
-    from scipy.ndimage import distance_transform_edt
+    """(ny, nx) bool: the part's nodes within ``band_mm`` plus one node spacing of a node outside it
+    (the grid's border counts as outside): the outermost rows of nodes along the outline."""
+    from scipy.ndimage import binary_erosion
 
-    padded = np.pad(part, 1, constant_values=False)
-    dist = distance_transform_edt(padded, sampling=(grid.dy, grid.dx))[1:-1, 1:-1]
-    return part & (dist <= band_mm + min(grid.dx, grid.dy) * (1 + 1e-9))
+    d = min(grid.dx, grid.dy)
+    r = (band_mm + d * (1 + 1e-9)) / np.array([grid.dy, grid.dx])
+    ky, kx = int(np.floor(r[0])), int(np.floor(r[1]))
+    yy, xx = np.mgrid[-ky : ky + 1, -kx : kx + 1]
+    disk = (yy * grid.dy) ** 2 + (xx * grid.dx) ** 2 <= (band_mm + d * (1 + 1e-9)) ** 2
+    inner = binary_erosion(part, structure=disk, border_value=0)
+    return part & ~inner
