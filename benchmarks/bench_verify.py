@@ -83,11 +83,12 @@ def main(argv=None) -> int:
                 print(json.dumps(r))
                 continue
             st = r["stages"]
-            print(f"workers {w}: wall {r['wall_s']:.2f} s (target {TARGET_S:g} s: {r['wall_s'] / TARGET_S:.2f}x), "
+            ratio = r["wall_s"] / TARGET_S
+            print(f"workers {w}: wall {r['wall_s']:.2f} s (target {TARGET_S:g} s: {ratio:.2f}x), "
                   f"cpu {r['cpu_s']:.2f} s; setup {st['setup']:.2f}, sweep {st['sweep']:.2f}, "
                   f"figures {st['figures']:.2f}; {r['nodes'] / 1e6:.2f}e6 nodes at {r['cell_mm']:g} mm, "
-                  f"{r['programs']} programs, {r['moves']} moves; load {r['load'][0]:.1f} -> {r['load'][1]:.1f}",
-                  flush=True)
+                  f"{r['programs']} programs, {r['moves']} moves; "
+                  f"load {r['load'][0]:.1f} -> {r['load'][1]:.1f}", flush=True)
     print(r["summary"])
     return 0
 
