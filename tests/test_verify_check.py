@@ -230,3 +230,25 @@ def test_surface_save_load_round_trip_and_bad_files(tmp_path):
 def test_targets_are_keyword_options():
     t = Targets(gouge_mm=0.01)
     assert t.to_json()["gouge_mm"] == 0.01
+
+
+def test_region_masks_close_their_polygons_and_keep_holes():
+    from freeseg_cad.verify.masks import edge_band, part_mask, region_masks
+    from freeseg_cad.verify.zmap import Grid
+
+    g = Grid.covering((0.0, 10.0, 0.0, 10.0), 0.5)  # 21 x 21 nodes
+    ring = [[0, 0], [10, 0], [10, 10], [0, 10]]
+    hole = [[2.25, 2.25], [7.75, 2.25], [7.75, 7.75], [2.25, 7.75]]  # holds 11 x 11 nodes (2.5 .. 7.5)
+    m = region_masks(g, {"A": [ring, hole], "B": [hole]})
+    assert m["A"].n_nodes == 21 * 21 - 11 * 11  # every node on the outer edges belongs to the part
+    assert m["B"].n_nodes == 11 * 11
+    part = part_mask(g, m)
+    assert part.all()
+    band = edge_band(g, part, 0.5)  # the two outermost rings of nodes
+    assert band.sum() == 21 * 21 - 17 * 17
+
+
+def test_failures_become_notices_per_region():
+    v = _verify({"R01": raster(np.linspace(0.0, 10.0, 11))})
+    codes = [(n.code, n.region) for n in v.warnings()]
+    assert ("verify_failed", "R01") in codes

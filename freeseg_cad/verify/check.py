@@ -261,6 +261,18 @@ class Verification:
             f"(cell {self.cell_mm:.4f} mm)"
         )
 
+    def warnings(self) -> list[Notice]:
+        """Notices for the manifest's ``warnings``: the reader's and the cell's, then one
+        ``verify_failed`` per failing region (its failures) and one for the part's own failures."""
+        out = list(self.notices)
+        for rid, r in self.regions.items():
+            if not r.passed:
+                out.append(Notice("verify_failed", "simulated finish fails: " + "; ".join(r.failures), rid))
+        rest = [f for f in self.segmented.failures if not any(f in r.failures for r in self.regions.values())]
+        if rest:
+            out.append(Notice("verify_failed", "simulated finish fails: " + "; ".join(rest), None))
+        return out
+
     def to_json(self) -> dict:
         """The manifest's ``verification`` object (DESIGN.md keys and more)."""
         s = self.segmented
@@ -629,7 +641,9 @@ def _submit(executor: Executor, grid: Grid, progs: dict, order: tuple, stock, pa
     """One job per program, one per transfer from a program's end into the next one's lead-in; each
     is sent only the window of stock its ball can reach."""
     futs, trans = {}, {}
-    for name, p in progs.items():
+    for name, p in sorted(
+        progs.items(), key=lambda kv: -kv[1].n_moves
+    ):  # the longest first: a pool's balance
         if p.n_moves:
             futs[name] = _job(executor, grid, p.tip_mm, p.radius_mm, p.rapid, stock, part)
     for prev, nxt in zip(order[:-1], order[1:], strict=True):
