@@ -121,3 +121,12 @@ def test_tool_changes_inside_a_program_change_the_ball():
 def test_a_feed_move_with_the_spindle_stopped_is_a_notice():
     p = read_program("%\nT1 M6\nG0 X0 Y0 Z5\nG1 Z0 F100\nM30\n", tools={1: 2.0})
     assert [n.code for n in p.notices] == ["gcode_feed_spindle_off"]
+
+
+def test_comments_in_either_form_hide_their_text():
+    ok = read_program("%\n(tool T1 a; b: ball end mill D2 mm)\nT1 M6 ; change (to T1\nG0 X0 Y0 Z5 (up)\n"
+                      "G0 X1 ; G20 here is a comment\nM30\n")
+    assert ok.tip_mm.tolist() == [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0]]
+    assert ok.tools_mm == {1: 2.0}
+    with pytest.raises(InputError, match="line 3: unbalanced or nested"):
+        read_program("%\nT1 M6\nG0 X0 ((nested)) Y0\n", tools={1: 2.0})

@@ -39,6 +39,7 @@ __all__ = ["NcProgram", "read_program", "program_source"]
 _WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
 _LINE = re.compile(r"(?:\s*[A-Z]\s*[-+]?(?:\d+\.?\d*|\.\d+))*\s*")
 _TOOL_COMMENT = re.compile(r"\btool\b[^)]*?\bT(\d+)\b[^)]*?\bD\s*(\d+(?:\.\d*)?|\.\d+)\s*mm", re.IGNORECASE)
+_PAREN = re.compile(r"\([^()]*\)")
 _OK_G = {0, 1, 4, 17, 18, 19, 21, 40, 43, 49, 54, 55, 56, 57, 58, 59, 61, 64, 80, 90, 94, 90.1, 91.1}
 _REFUSED_G = {
     20: "G20 (inch units) is not supported: the simulator reads mm programs (G21)",
@@ -290,10 +291,10 @@ def read_program(
     comments = {int(t): float(d) for t, d in _TOOL_COMMENT.findall(text)}
     st = _State(src, {int(k): float(v) for k, v in (tools or {}).items()}, comments, zero)
     for no, raw in enumerate(text.splitlines(), 1):
-        line = raw.split(";", 1)[0]
-        if line.count("(") != line.count(")") or re.search(r"\([^)]*\(", line):
+        line = _PAREN.sub(" ", raw).split(";", 1)[0]  # (comments), then a ; comment to the end
+        if "(" in line or ")" in line:
             st.fail(no, "unbalanced or nested parentheses: a comment is (text) on one line")
-        line = re.sub(r"\([^)]*\)", " ", line).upper().strip().lstrip("/")
+        line = line.upper().strip().lstrip("/")
         if not line or line == "%":
             continue
         if _block(st, no, line):
