@@ -252,3 +252,13 @@ def test_failures_become_notices_per_region():
     v = _verify({"R01": raster(np.linspace(0.0, 10.0, 11))})
     codes = [(n.code, n.region) for n in v.warnings()]
     assert ("verify_failed", "R01") in codes
+
+
+def test_a_writer_can_verify_before_its_manifest_exists(tmp_path):
+    from freeseg_cad.verify import outdir_inputs
+
+    out = _outdir(tmp_path, raster(np.linspace(0.0, 10.0, 21)), surface=False)
+    man = json.loads((out / "manifest.json").read_text())
+    (out / "manifest.json").unlink()
+    v = verify_programs(**outdir_inputs(out, manifest=man, surface=plane()), cell_mm=0.05)
+    assert v.passed

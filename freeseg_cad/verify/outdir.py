@@ -57,8 +57,11 @@ def _order(man: dict, programs: dict) -> list[str]:
     return order + rest
 
 
-def outdir_inputs(outdir: str | Path) -> dict:
+def outdir_inputs(outdir: str | Path, *, manifest: dict | None = None, surface=None) -> dict:
     """The keyword arguments of :func:`verify_programs` for an OUTDIR.
+
+    ``manifest`` (a dict) and ``surface`` (a BSplineSurface) stand in for the files, so that a writer
+    can verify its programs in the folder it is building, before the manifest is written.
 
     Reads ``manifest.json`` (regions' ``outline_uv``, ``cam.scallop_height_mm``,
     ``cam.depth_of_cut_mm``, ``cam.tool_number`` / ``tool_diameter_mm``, ``gcode``;
@@ -73,7 +76,7 @@ def outdir_inputs(outdir: str | Path) -> dict:
     from ..surface import BSplineSurface
 
     out = Path(outdir)
-    man = _load_manifest(out)
+    man = manifest if manifest is not None else _load_manifest(out)
     where = out / "manifest.json"
     regions = man.get("regions") or []
     if not regions:
@@ -103,13 +106,15 @@ def outdir_inputs(outdir: str | Path) -> dict:
         if not p.is_file():
             raise InputError(f"{p}: the manifest names this program ({name}) but the file is missing")
     zero = (man.get("machining") or {}).get("program_zero_mm") or [0.0, 0.0, 0.0]
-    surface_path = out / "surface.npz"
-    if not surface_path.is_file():
-        raise InputError(
-            f"{out}: no surface.npz (the fitted surface): rerun freeseg segment with a version that writes it"
-        )
+    if surface is None:
+        surface_path = out / "surface.npz"
+        if not surface_path.is_file():
+            raise InputError(
+                f"{out}: no surface.npz (the fitted surface): rerun freeseg segment (a version writing it)"
+            )
+        surface = BSplineSurface.load(surface_path)
     return dict(
-        surface=BSplineSurface.load(surface_path),
+        surface=surface,
         programs=programs,
         regions=rings,
         stock_mm=max(stock),
