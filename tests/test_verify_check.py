@@ -262,3 +262,8 @@ def test_a_writer_can_verify_before_its_manifest_exists(tmp_path):
     (out / "manifest.json").unlink()
     v = verify_programs(**outdir_inputs(out, manifest=man, surface=plane()), cell_mm=0.05)
     assert v.passed
+
+
+def test_program_sources_are_named_inside_the_outdir(tmp_path):
+    out = _outdir(tmp_path, raster(np.linspace(0.0, 10.0, 21)))
+    assert verify_outdir(out).to_json()["programs"]["R01"]["source"] == "toolpaths/R01.nc"

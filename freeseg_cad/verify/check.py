@@ -24,7 +24,7 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -476,6 +476,7 @@ def verify_programs(
     whole: str = "whole",
     targets: Targets | None = None,
     executor: Executor | None = None,
+    source_root: str | Path | None = None,
 ) -> Verification:
     """Simulate G-code programs on the fitted surface and measure the finish.
 
@@ -507,6 +508,8 @@ def verify_programs(
     targets : Targets, optional
     executor : concurrent.futures.Executor, optional
         Where the sweeps run (default :class:`freeseg_cad.executor.InlineExecutor`).
+    source_root : str or Path, optional
+        Program files under it are named relative to it in the results (``toolpaths/R01.nc``).
 
     Returns
     -------
@@ -524,7 +527,9 @@ def verify_programs(
     targets = targets or Targets()
     executor = executor or InlineExecutor()
     progs = {
-        name: read_program(src, name=name, tools=tools, program_zero_mm=program_zero_mm)
+        name: _relative(
+            read_program(src, name=name, tools=tools, program_zero_mm=program_zero_mm), source_root
+        )
         for name, src in programs.items()
     }
     order = tuple(order) if order is not None else tuple(sorted(n for n in progs if n != whole))
@@ -577,6 +582,15 @@ def verify_programs(
         tuple(notices),
         timings,
     )
+
+
+def _relative(p: NcProgram, root: str | Path | None) -> NcProgram:
+    if root is None or p.source == "<text>":
+        return p
+    try:
+        return replace(p, source=Path(p.source).resolve().relative_to(Path(root).resolve()).as_posix())
+    except ValueError:
+        return p
 
 
 def _box(regions: Mapping[str, Sequence]) -> tuple[float, float, float, float]:

@@ -114,6 +114,7 @@ def outdir_inputs(outdir: str | Path, *, manifest: dict | None = None, surface=N
             )
         surface = BSplineSurface.load(surface_path)
     return dict(
+        source_root=out,
         surface=surface,
         programs=programs,
         regions=rings,
