@@ -267,3 +267,8 @@ def test_a_writer_can_verify_before_its_manifest_exists(tmp_path):
 def test_program_sources_are_named_inside_the_outdir(tmp_path):
     out = _outdir(tmp_path, raster(np.linspace(0.0, 10.0, 21)))
     assert verify_outdir(out).to_json()["programs"]["R01"]["source"] == "toolpaths/R01.nc"
+
+
+def test_a_cell_too_fine_for_memory_is_refused():
+    with pytest.raises(InputError, match="use a larger --cell-mm"):
+        _verify({"R01": raster([0.0, 10.0])}, cell_mm=0.0005)

@@ -56,7 +56,8 @@ __all__ = [
     "window_job",
 ]
 
-_MAX_NODES = 16_000_000
+_MAX_NODES = 16_000_000  # the default cell grows beyond this
+_LIMIT_NODES = 64_000_000  # a cell asked for may not go beyond this (~0.5 GB a map)
 _AGAINST = (
     "unmachined stock (fitted surface + stock_mm), whole ball along each G0 move except straight up; "
     "where it touches that, the material the program's earlier moves left"
@@ -551,6 +552,12 @@ def verify_programs(
         cell_mm, note = choose_cell_mm(radii, min(h.values()), (box[1] - box[0]) * (box[3] - box[2]))
         if note:
             notices.append(note)
+    n_nodes = ((box[1] - box[0]) / cell_mm + 1) * ((box[3] - box[2]) / cell_mm + 1)
+    if n_nodes > _LIMIT_NODES:
+        raise InputError(
+            f"cell {cell_mm:g} mm gives {n_nodes:.3g} nodes on the part's "
+            f"{box[1] - box[0]:g} x {box[3] - box[2]:g} mm: at most {_LIMIT_NODES:.0e}; use a larger --cell-mm"
+        )
     grid = Grid.covering(box, cell_mm)
     state = _State.build(surface, grid, regions, stock_mm, h, targets)
     t1 = time.perf_counter()
