@@ -555,8 +555,8 @@ def verify_programs(
     n_nodes = ((box[1] - box[0]) / cell_mm + 1) * ((box[3] - box[2]) / cell_mm + 1)
     if n_nodes > _LIMIT_NODES:
         raise InputError(
-            f"cell {cell_mm:g} mm gives {n_nodes:.3g} nodes on the part's "
-            f"{box[1] - box[0]:g} x {box[3] - box[2]:g} mm: at most {_LIMIT_NODES:.0e}; use a larger --cell-mm"
+            f"cell {cell_mm:g} mm gives {n_nodes:.3g} nodes on the part's {box[1] - box[0]:g} x "
+            f"{box[3] - box[2]:g} mm (at most {_LIMIT_NODES:.0e}): use a larger --cell-mm"
         )
     grid = Grid.covering(box, cell_mm)
     state = _State.build(surface, grid, regions, stock_mm, h, targets)
