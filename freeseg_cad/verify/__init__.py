@@ -3,7 +3,8 @@
 - :mod:`.nc` reads our RS-274 programs as tool-tip polylines (file and line in every error);
 - :mod:`.zmap` the height field and the exact lower envelope of a ball swept along straight moves;
 - :mod:`.masks` the regions' polygons on the grid (shapely);
-- :mod:`.check` the figures per region, per program and for the programs together, and the verdict;
+- :mod:`.check` the figures per region, per program and for the programs together, and the verdict
+  (:mod:`.results` its dataclasses, :mod:`.jobs` the sweeps an executor runs);
 - :mod:`.outdir` the same from an OUTDIR (manifest.json, surface.npz, toolpaths/);
 - :mod:`.render` the residual-material map as a PNG.
 
