@@ -78,12 +78,12 @@ def _mask(grid: Grid, name: str, rings: Sequence) -> RegionMask:
         ],
         axis=1,
     )
-    rows = shapely.linestrings(pts)
-    cut = shapely.intersection(rows, poly)
-    parts, row = shapely.get_parts(cut, return_index=True)
+    rows = shapely.multilinestrings(pts)  # one overlay of all rows with the polygon (not one per row)
+    parts = shapely.get_parts(shapely.intersection(rows, poly))
     b = shapely.bounds(parts)
     ok = np.isfinite(b).all(axis=1)
-    row, b = row[ok], b[ok]
+    b = b[ok]
+    row = np.rint((b[:, 1] - grid.y0) / grid.dy).astype(np.int64) - j0
     h, w = j1 - j0 + 1, i1 - i0 + 1
     lo = np.ceil((b[:, 0] - _TOL_MM - grid.x0) / grid.dx - 1e-9).astype(np.int64) - i0
     hi = np.floor((b[:, 2] + _TOL_MM - grid.x0) / grid.dx + 1e-9).astype(np.int64) - i0
