@@ -40,6 +40,8 @@ _WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
 _LINE = re.compile(r"(?:\s*[A-Z]\s*[-+]?(?:\d+\.?\d*|\.\d+))*\s*")
 _TOOL_COMMENT = re.compile(r"\btool\b[^)]*?\bT(\d+)\b[^)]*?\bD\s*(\d+(?:\.\d*)?|\.\d+)\s*mm", re.IGNORECASE)
 _PAREN = re.compile(r"\([^()]*\)")
+_NUM = r"([-+]?(?:\d+\.?\d*|\.\d+))"
+_FAST = re.compile(rf"(?:G([01]) )?X{_NUM} Y{_NUM} Z{_NUM}(?: F{_NUM})?")
 _OK_G = {0, 1, 4, 17, 18, 19, 21, 40, 43, 49, 54, 55, 56, 57, 58, 59, 61, 64, 80, 90, 94, 90.1, 91.1}
 _REFUSED_G = {
     20: "G20 (inch units) is not supported: the simulator reads mm programs (G21)",
@@ -252,6 +254,22 @@ def _block(st: _State, no: int, line: str) -> bool:
     return end
 
 
+def _fast_move(st: _State, no: int, m: re.Match) -> bool:
+    """A block ``[G0|G1 ]X.. Y.. Z..[ F..]`` as our writer prints it (most lines): applied here and
+    True, or False to read it the general way (no tool yet, no motion mode, no feed)."""
+    g, x, y, z, f = m.groups()
+    motion = st.motion if g is None else int(g)
+    feed = st.feed if f is None else float(f)
+    if motion is None or st.loaded is None or (motion == 1 and not feed > 0):
+        return False
+    st.motion, st.feed = motion, feed
+    zero = st.zero
+    target = [float(x) + zero[0], float(y) + zero[1], float(z) + zero[2]]
+    st.moves.append((*target, motion == 0, st.radius, st.loaded, no, st.spindle))
+    st.pos = target
+    return True
+
+
 def read_program(
     program: str | Path,
     *,
@@ -291,6 +309,9 @@ def read_program(
     comments = {int(t): float(d) for t, d in _TOOL_COMMENT.findall(text)}
     st = _State(src, {int(k): float(v) for k, v in (tools or {}).items()}, comments, zero)
     for no, raw in enumerate(text.splitlines(), 1):
+        m = _FAST.fullmatch(raw)
+        if m is not None and _fast_move(st, no, m):
+            continue
         line = _PAREN.sub(" ", raw).split(";", 1)[0]  # (comments), then a ; comment to the end
         if "(" in line or ")" in line:
             st.fail(no, "unbalanced or nested parentheses: a comment is (text) on one line")
