@@ -272,3 +272,13 @@ def test_program_sources_are_named_inside_the_outdir(tmp_path):
 def test_a_cell_too_fine_for_memory_is_refused():
     with pytest.raises(InputError, match="use a larger --cell-mm"):
         _verify({"R01": raster([0.0, 10.0])}, cell_mm=0.0005)
+
+
+def test_the_order_falls_back_when_the_plan_is_the_whole_raster():
+    from freeseg_cad.verify.outdir import _order
+
+    progs = {"R01": 1, "R02": 2, "R03": 3, "whole": 4}
+    man = {"comparison": {"segmented": {"order": ["whole"]},
+                          "segmented_by_region": {"order": ["R02", "R01"]}}}
+    assert _order(man, progs) == ["R02", "R01", "R03"]  # a region program the order lacks still runs, last
+    assert _order({"comparison": None}, progs) == ["R01", "R02", "R03"]
