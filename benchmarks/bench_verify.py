@@ -25,8 +25,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from freeseg_cad.executor import open_executor  # noqa: E402
 from freeseg_cad.verify import verify_outdir  # noqa: E402
-from freeseg_cad.verify.outdir import local_executor  # noqa: E402
 
 TARGET_S = 20.0
 SAMPLE = Path(__file__).resolve().parents[1] / "models" / "samples" / "paper_1mm.txt"
@@ -55,7 +55,7 @@ def _cpu() -> float:
 def run(outdir: Path, cell_mm: float, workers: int) -> dict:
     load0 = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), _cpu()
-    with local_executor(workers) as ex:
+    with open_executor(workers) as ex:
         ver = verify_outdir(outdir, cell_mm=cell_mm, executor=ex)
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
     g = ver.grid

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 from concurrent.futures import Executor
 from pathlib import Path
 
 from ..errors import InputError
 from .check import Targets, Verification, verify_programs
 
-__all__ = ["verify_outdir", "outdir_inputs", "local_executor", "report_lines"]
+__all__ = ["verify_outdir", "outdir_inputs", "report_lines"]
 
 
 def _load_manifest(out: Path) -> dict:
@@ -152,29 +150,6 @@ def verify_outdir(
     """
     kw = outdir_inputs(outdir)
     return verify_programs(**kw, cell_mm=cell_mm, targets=targets, executor=executor)
-
-
-@contextlib.contextmanager
-def local_executor(workers: int | None = None):
-    """A process pool on this machine's cores (``FREESEG_WORKERS`` caps it; 1: inline), shut down after.
-
-    Forks where :func:`freeseg_cad.workers.can_fork` allows it (Linux, one Python thread), else spawns.
-    """
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
-    from ..executor import InlineExecutor
-    from ..workers import can_fork
-
-    n = workers or int(os.environ.get("FREESEG_WORKERS") or 0) or min(os.cpu_count() or 1, 4)
-    if n <= 1:
-        yield InlineExecutor()
-        return
-    ex = ProcessPoolExecutor(max_workers=n, mp_context=get_context("fork" if can_fork() else "spawn"))
-    try:
-        yield ex
-    finally:
-        ex.shutdown(wait=True, cancel_futures=True)
 
 
 def report_lines(ver: Verification) -> list[str]:
