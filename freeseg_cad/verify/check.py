@@ -249,16 +249,18 @@ def _job(executor: Executor, grid: Grid, tips, radius, rapid, stock, part):
         return None
     r0, r1, c0, c1 = win
     sl = (slice(r0, r1 + 1), slice(c0, c1 + 1))
-    return executor.submit(window_job, grid, tips, radius, rapid, stock[sl].copy(), part[sl].copy(), r0, c0)
+    return executor.submit(
+        window_job, grid, tips, radius, rapid, stock[sl], part[sl], r0, c0
+    )  # views: read only
 
 
 def _submit(executor: Executor, grid: Grid, progs: dict, order: tuple, stock, part) -> _Runs:
-    """One job per program, one per transfer from a program's end into the next one's lead-in; each
-    is sent only the window of stock its ball can reach."""
+    """One job per program (the longest first, for a pool's balance), sent only the window of stock
+    its ball can reach; the transfers from a program's end into the next one's lead-in here."""
+    from ..executor import InlineExecutor
+
     futs, trans = {}, {}
-    for name, p in sorted(
-        progs.items(), key=lambda kv: -kv[1].n_moves
-    ):  # the longest first: a pool's balance
+    for name, p in sorted(progs.items(), key=lambda kv: -kv[1].n_moves):
         if p.n_moves:
             futs[name] = _job(executor, grid, p.tip_mm, p.radius_mm, p.rapid, stock, part)
     for prev, nxt in zip(order[:-1], order[1:], strict=True):
@@ -266,7 +268,8 @@ def _submit(executor: Executor, grid: Grid, progs: dict, order: tuple, stock, pa
         if not len(a.tip_mm) or not len(b.lead_in_mm):
             continue
         tips = transfer_polyline(a.tip_mm[-1], b.lead_in_mm)
-        trans[nxt] = _job(executor, grid, tips, b.lead_in_radius_mm, b.lead_in_rapid, stock, part)
+        # a transfer is a few moves: here, while the pool runs the programs (not worth a window's trip)
+        trans[nxt] = _job(InlineExecutor(), grid, tips, b.lead_in_radius_mm, b.lead_in_rapid, stock, part)
     return _Runs(
         {k: f for k, f in futs.items() if f is not None}, {k: f for k, f in trans.items() if f is not None}
     )
