@@ -301,17 +301,17 @@ def _ply_elements(header: list[str], name: str) -> tuple[dict, bool]:
     for i, s in decl[2:]:
         if not _PLY_DECL.fullmatch(s):
             raise _ply_line_error(name, i, s, _PLY_SYNTAX.get(s.split()[0], _PLY_SYNTAX[""]))
-    text = "".join(s + "\n" for _, s in decl) + "end_header\n"
-    stream = io.BytesIO(text.encode("utf-8"))
+    raw = ("".join(s + "\n" for _, s in decl) + "end_header\n").encode("utf-8")
+    stream = io.BytesIO(raw)
     try:
         parsed = parse(stream)
     except Exception as exc:  # ValueError, KeyError (an unknown type), IndexError
-        i, s = decl[min(text.count("\n", 0, stream.tell()), len(decl)) - 1]
+        i, s = decl[max(1, min(raw.count(b"\n", 0, stream.tell()), len(decl))) - 1]
         why = f"unknown type {exc.args[0]!r}" if isinstance(exc, KeyError) else _why(exc)
         raise _ply_line_error(name, i, s, f"is a PLY header line trimesh cannot read ({why})") from exc
     elements, ascii_body = parsed[:2]  # (elements, is_ascii, texture file name)
-    if stream.tell() != len(text):  # e.g. 'element end_header 3'
-        i, s = decl[text.count("\n", 0, stream.tell()) - 1]
+    if stream.tell() != len(raw):  # e.g. 'element end_header 3'
+        i, s = decl[max(1, min(raw.count(b"\n", 0, stream.tell()), len(decl))) - 1]
         raise _ply_line_error(name, i, s, "ends the PLY header early (it holds the word end_header)")
     _check_ply_vertex(elements, decl, name)
     return elements, ascii_body

@@ -734,3 +734,12 @@ def test_float32_signalling_nan_is_refused_without_a_warning(tmp_path, pts, fmt)
         warnings.simplefilter("error")
         with pytest.raises(InputError, match=r": point 5: NaN in the coordinates"):
             read_cloud(path)
+
+
+def test_ply_header_with_a_non_ascii_space_is_one_clear_error(tmp_path):
+    """Found by the fuzz test: a Latin-1 no-break space in a property line once raised IndexError
+    (the header's byte and character offsets were mixed up)."""
+    p = tmp_path / "nbsp.ply"
+    p.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 0\nproperty float\xa0w\nend_header\n")
+    with pytest.raises(InputError, match=str(p)):
+        read_cloud(p)
