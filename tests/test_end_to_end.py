@@ -133,7 +133,8 @@ def test_solid_assembly_names_the_region_faces_of_a_valid_block(small_run, tmp_p
     ids = [reg["id"] for reg in json.loads((out / "manifest.json").read_text())["regions"]]
     meta = read_step_metadata(out / "assembly.step")
     assert set(ids) <= set(meta.names)
-    assert len(meta.faces) == len(ids) + 5  # the regions on top, four walls and the bottom
+    # the block (the regions on top, four walls and the bottom) and each region as its own component
+    assert len(meta.faces) == len(ids) + 5 + len(ids)
     reader = STEPControl_Reader()
     reader.ReadFile(str(out / "assembly.step"))
     reader.TransferRoots()

@@ -1,35 +1,23 @@
-"""STEP files of the regions: names, colours and CAx-IF user-defined attributes.
+"""STEP files of the regions: named products, kind colours, CAx-IF attributes and boundary wires.
 
-A region file holds one product named after the region (``R01``) whose shape is an open shell with
-one face, that face named the same and coloured by kind, and on the product one user-defined
-attribute per key in the structure of the CAx-IF recommended practice, the one OpenCascade 8's
-``STEPCAFControl_Writer`` writes and 7.9's ``STEPCAFControl_Reader`` reads in metadata mode into
-``TDataStd_NamedData`` on the product's label (``STEPCAFControl_Reader::ReadMetadata`` /
-``fillAttributes``; ``STEPCAFControl_Writer::writeMetadataRepresentationItem`` in OCC 8)::
+Three writers, all AP242 in mm through OpenCascade's XCAF writer (names, colours), with the
+user-defined attributes appended to the written text (:mod:`freeseg_cad.occ.part21`; OCP 7.9's
+writer has no metadata mode):
 
-    #31 = PROPERTY_DEFINITION('feed_mm_min','user defined attribute',#5);
-    #32 = GENERAL_PROPERTY('','feed_mm_min','');
-    #33 = GENERAL_PROPERTY_ASSOCIATION('','',#32,#31);
-    #34 = PROPERTY_DEFINITION_REPRESENTATION(#31,#35);
-    #35 = REPRESENTATION('feed_mm_min',(#36),#292);
-    #36 = REAL_REPRESENTATION_ITEM('feed_mm_min',1250.5);
+* :func:`write_region_step` -- ``regions/Rxx.step``: one product ``Rxx`` whose shape is an open
+  shell with the region's face (named ``Rxx``, in its kind's colour), the face's outer wire named
+  ``Rxx_boundary`` and its inner wires ``Rxx_boundary_hole1``, ... (EDGE_LOOPs on the surface),
+  and the region's attributes on the product.
+* :func:`write_assembly_step` -- ``assembly.step``: an assembly ``freeseg`` with one component
+  (product and instance) per region, each like its region file (face, colour, named wires,
+  attributes), and with ``solid`` the workpiece block as one more component product.
+* :func:`write_boundaries_step` -- ``boundaries.step``: an assembly with one product per region,
+  ``Rxx_boundary``, whose shape is the face's wires as free 3D curves (a GEOMETRIC_CURVE_SET), for
+  CAM systems that contain an operation by a boundary curve.
 
-(``#5`` the PRODUCT_DEFINITION, ``#292`` the geometric context of the shape representation). The
-7.9 reader keys the value by the PROPERTY_DEFINITION's name and reads REAL_, INTEGER_ and
-DESCRIPTIVE_REPRESENTATION_ITEMs as reals, integers and strings. OCP 7.9's writer has no
-metadata mode, so the entities are appended to the DATA section of the file the XCAF writer made,
-all at once, with fresh entity ids: ~1.5 ms to parse and rewrite a region file plus ~10 µs per
-attribute (1000 attributes in ~13 ms), against ~20 ms per attribute through the OCP binding
-(DESIGN.md). Reals are written from ``repr`` (the shortest string that reads back as
-the same double); strings are escaped per ISO 10303-21 (``''`` for a quote, ``\\\\`` for a
-backslash, ``\\X2\\...\\X0\\`` / ``\\X4\\...\\X0\\`` for anything outside printable ASCII).
-
-Colours are sRGB values in 0..1 as they appear in the file's COLOUR_RGB (OpenCascade's
-``Quantity_Color`` is linear RGB internally; the conversion is done here both ways).
-
-The assembly (:func:`write_assembly_step`) keeps the region faces in one topology (shared edges
-are written once) and names and colours them as sub-shapes; with a workpiece solid they are the
-solid's own top faces. docs/step.md has the layout and the colours.
+:func:`read_step_metadata` reads any of them back the way ``check_outdir.py`` does. Colours are sRGB
+values in 0..1 as they appear in the files' COLOUR_RGB (OpenCascade's ``Quantity_Color`` holds linear
+RGB; it converts itself with ``Quantity_TOC_sRGB``). docs/step.md has the layout and the colours.
 """
 
 from __future__ import annotations
@@ -37,197 +25,125 @@ from __future__ import annotations
 import math
 import numbers
 import os
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 from ..constants import KIND_COLOURS, SOLID_COLOUR, TOL
 from ..errors import ExportError
+from .part21 import (
+    append_attributes,
+    attribute_rows,
+    canonical_order,
+    escape_non_ascii,
+    step_real,
+    step_string,
+)
 
 __all__ = [
     "KIND_COLOURS",
     "SOLID_COLOUR",
+    "INTEGER_KEYS",
+    "AssemblyPart",
     "StepMetadata",
+    "region_attributes",
+    "boundary_names",
     "write_region_step",
     "write_assembly_step",
+    "write_boundaries_step",
     "read_step_metadata",
     "step_string",
     "step_real",
 ]
 
 _SCHEMA = "AP242DIS"  # REAL_/INTEGER_REPRESENTATION_ITEM are AP242 entities
-_INT32 = 2**31 - 1
+
+#: Attribute keys that are whole numbers by meaning: an integral float given for one of them is
+#: written as an INTEGER (the CAM plan held ``flutes`` and ``tool_number`` as floats).
+INTEGER_KEYS = frozenset({"flutes", "tool_number", "points"})
 
 
-# ------------------------------------------------------------------------------------------------
-# Part 21 text (no OCP)
-# ------------------------------------------------------------------------------------------------
-_NON_PRINTABLE = re.compile(r"[^\x20-\x7e]+")  # escaped in strings we write
-_NON_ASCII = re.compile(r"[^\x00-\x7f]+")  # escaped in the file OpenCascade wrote
+def region_attributes(region_id: str, kind: str, cam: Mapping[str, object] | None = None) -> dict:
+    """The user-defined attributes of a region's STEP product: ``region_id``, ``kind``, then ``cam``.
 
+    The one place that decides what a region carries, so its region file and its component of
+    assembly.step hold the same attributes, and they equal the manifest's values:
 
-def _escape_run(match: re.Match) -> str:
-    run = match.group(0)
-    if all(ord(c) <= 0xFFFF for c in run):
-        return "\\X2\\" + "".join(f"{ord(c):04X}" for c in run) + "\\X0\\"
-    return "\\X4\\" + "".join(f"{ord(c):08X}" for c in run) + "\\X0\\"
+    * str, int and float values are kept as they are (numpy scalars too);
+    * a key of :data:`INTEGER_KEYS` holding an integral float becomes an int;
+    * a bool becomes the int 0 or 1;
+    * ``None`` (a value that does not apply, JSON ``null``) and non-scalars (lists, dicts) are left
+      out: STEP has no null, and the manifest keeps them.
 
+    Parameters
+    ----------
+    region_id : str
+        ``"R01"``.
+    kind : str
+        ``"convex"``, ``"concave"`` or ``"saddle"``.
+    cam : mapping, optional
+        The region's ``cam`` entry of the manifest.
 
-def step_string(text: str) -> str:
-    """``text`` as a quoted ISO 10303-21 string literal.
+    Returns
+    -------
+    dict
+        In the order region_id, kind, then ``cam``'s order.
 
-    ``'`` becomes ``''``, ``\\`` becomes ``\\\\``; characters outside printable ASCII (32-126)
-    are written as ``\\X2\\hhhh...\\X0\\`` (UCS-2) or ``\\X4\\hhhhhhhh...\\X0\\`` (beyond the BMP).
-
-    >>> step_string("it's Ø 3")
-    "'it''s \\\\X2\\\\00D8\\\\X0\\\\ 3'"
+    Raises
+    ------
+    ValueError
+        A key of :data:`INTEGER_KEYS` with a fractional value.
     """
-    quoted = text.replace("\\", "\\\\").replace("'", "''")
-    return "'" + _NON_PRINTABLE.sub(_escape_run, quoted) + "'"
-
-
-def step_real(value: float) -> str:
-    """A finite float as a Part 21 REAL that parses back to the same double.
-
-    ``repr`` gives the shortest round-trip digits; Part 21 wants a decimal point in the mantissa
-    and an upper-case ``E``.
-
-    >>> step_real(1e-05), step_real(1250.5), step_real(-3.0)
-    ('1.E-05', '1250.5', '-3.')
-    """
-    x = float(value)
-    if not math.isfinite(x):
-        raise ValueError(f"STEP cannot hold the real {value!r}")
-    r = repr(x)
-    mant, _, exp = r.partition("e")
-    if "." not in mant:
-        mant += "."
-    elif mant.endswith(".0"):
-        mant = mant[:-1]
-    return mant + ("E" + exp if exp else "")
-
-
-def _check_attributes(attributes: Mapping[str, object]) -> list[tuple[str, str, str]]:
-    """``(key, entity type, value literal)`` per attribute, or a ValueError/TypeError."""
-    rows = []
-    for key, value in attributes.items():
-        if not isinstance(key, str) or not key:
-            raise ValueError(f"attribute keys must be non-empty strings, got {key!r}")
-        if isinstance(value, bool) or not isinstance(value, (str, numbers.Real)):
-            raise TypeError(f"attribute {key!r}: {type(value).__name__} is not a str, int or float")
-        if isinstance(value, str):
-            rows.append((key, "DESCRIPTIVE_REPRESENTATION_ITEM", step_string(value)))
+    out: dict[str, str | int | float] = {"region_id": str(region_id), "kind": str(kind)}
+    for key, value in (cam or {}).items():
+        if value is None:
+            continue
+        if isinstance(value, bool):
+            out[key] = int(value)
+        elif isinstance(value, str):
+            out[key] = value
         elif isinstance(value, numbers.Integral):
-            if abs(int(value)) > _INT32:
-                raise ValueError(f"attribute {key!r}: {value} does not fit STEP's 32-bit INTEGER")
-            rows.append((key, "INTEGER_REPRESENTATION_ITEM", str(int(value))))
-        else:
-            if not math.isfinite(float(value)):
-                raise ValueError(f"attribute {key!r}: {value!r} is not finite")
-            rows.append((key, "REAL_REPRESENTATION_ITEM", step_real(value)))
-    return rows
+            out[key] = int(value)
+        elif isinstance(value, numbers.Real):
+            x = float(value)
+            if key in INTEGER_KEYS:
+                if not x.is_integer():
+                    raise ValueError(f"region {region_id}: {key} = {value!r} should be a whole number")
+                out[key] = int(x)
+            else:
+                out[key] = x
+    return out
 
 
-def _attribute_entities(rows: list[tuple[str, str, str]], pd_id: int, ctx_id: int, first_id: int) -> str:
-    """The CAx-IF entities of all attributes as DATA-section lines, ids from ``first_id``."""
-    lines = []
-    n = first_id
-    for key, item, literal in rows:
-        k = step_string(key)
-        pd, gp, gpa, pdr, rep, it = range(n, n + 6)
-        n += 6
-        lines += [
-            f"#{pd} = PROPERTY_DEFINITION({k},'user defined attribute',#{pd_id});",
-            f"#{gp} = GENERAL_PROPERTY('',{k},'');",
-            f"#{gpa} = GENERAL_PROPERTY_ASSOCIATION('','',#{gp},#{pd});",
-            f"#{pdr} = PROPERTY_DEFINITION_REPRESENTATION(#{pd},#{rep});",
-            f"#{rep} = REPRESENTATION({k},(#{it}),#{ctx_id});",
-            f"#{it} = {item}({k},{literal});",
-        ]
-    return "\n".join(lines) + "\n"
+def boundary_names(region_id: str, n_wires: int) -> list[str]:
+    """Names of a region's boundary wires: the outer ``R01_boundary``, then ``R01_boundary_hole1``, ...
 
-
-# An entity instance of the DATA section: "#id = body;" where body may hold quoted strings with ';'.
-_ENTITY = re.compile(r"#(\d+)\s*=\s*((?:[^;']|'(?:[^']|'')*')*);")
-_QUOTED = re.compile(r"'(?:[^']|'')*'")
-_REF = re.compile(r"#(\d+)")
-
-
-def _data_section(text: str) -> tuple[int, int]:
-    """Start and end (the index of its ``ENDSEC;``) of the DATA section."""
-    start = text.find("\nDATA;")
-    if start < 0:
-        raise ExportError("the STEP writer made a file without a DATA section")
-    end = text.find("ENDSEC;", start)
-    if end < 0:
-        raise ExportError("the STEP writer made a file whose DATA section is not closed")
-    return start, end
-
-
-_ID = re.compile(r"^#(\d+)\s*=", re.MULTILINE)
-_KEYED = re.compile(r"^#(\d+)\s*=\s*(PRODUCT_DEFINITION|SHAPE_DEFINITION_REPRESENTATION)\s*\(", re.MULTILINE)
-
-
-def _max_entity_id(text: str, start: int, end: int) -> int:
-    """The largest entity id of the DATA section ``text[start:end]``.
-
-    OpenCascade numbers the entities 1..N in order: when the last entity's id equals the number of
-    entity starts (a plain count, no regex), that is the answer; otherwise every id is read.
+    >>> boundary_names("R01", 3)
+    ['R01_boundary', 'R01_boundary_hole1', 'R01_boundary_hole2']
     """
-    last = _LAST_ID.search(text, max(start, end - 4096), end)
-    count = text.count("\n#", start, end)
-    if last is not None and int(last.group(1)) == count:
-        return count
-    ids = _ID.findall(text, start, end)
-    if not ids:
-        raise ExportError("the STEP writer made an empty DATA section")
-    return max(map(int, ids))
+    return [f"{region_id}_boundary"] + [f"{region_id}_boundary_hole{k}" for k in range(1, n_wires)]
 
 
-_LAST_ID = re.compile(r"\n#(\d+)\s*=(?![\s\S]*\n#\d+\s*=)")
+class AssemblyPart(NamedTuple):
+    """One region of :func:`write_assembly_step` / :func:`write_boundaries_step`.
 
-
-def _append_attributes(text: str, rows: list[tuple[str, str, str]]) -> str:
-    """``text`` (a one-product Part 21 file) with the attribute entities added to its DATA section.
-
-    Only the few entities needed are parsed (the product definition, the shape definition
-    representations and what they point at), each found by a compiled search over the DATA
-    section: a region file holds tens of thousands of entities (its surface's poles), and even
-    touching every entity from Python took ~0.3 s a file.
+    Attributes
+    ----------
+    name : str
+        ``"R01"``: the product, its instance and its face.
+    face : cadquery.Face or TopoDS_Face
+        The trimmed region face, mm.
+    rgb : (3,) float
+        sRGB colour in 0..1 (:data:`KIND_COLOURS`).
+    attributes : mapping of str -> str | int | float
+        User-defined attributes on the product (:func:`region_attributes`); empty for none.
     """
-    start, end = _data_section(text)
-    max_id = _max_entity_id(text, start, end)
-    keyed: dict[str, list[int]] = {"PRODUCT_DEFINITION": [], "SHAPE_DEFINITION_REPRESENTATION": []}
-    for m in _KEYED.finditer(text, start, end):
-        keyed[m.group(2)].append(int(m.group(1)))
 
-    def body(i: int) -> str:
-        m = re.compile(rf"^#{i}\s*=", re.MULTILINE).search(text, start, end)
-        if m is None:
-            return ""
-        e = _ENTITY.match(text, m.start())
-        return e.group(2) if e else ""
-
-    def refs(b: str) -> list[int]:
-        return [int(r) for r in _REF.findall(_QUOTED.sub("''", b))]
-
-    pds = keyed["PRODUCT_DEFINITION"]
-    if len(pds) != 1:
-        raise ExportError(f"expected one PRODUCT_DEFINITION in the written file, found {len(pds)}")
-    pd_id = pds[0]
-    ctx_id = None
-    for i in keyed["SHAPE_DEFINITION_REPRESENTATION"]:
-        pds_id, rep_id = refs(body(i))[:2]
-        if pd_id in refs(body(pds_id)):
-            rep = body(rep_id)
-            if rep:
-                ctx_id = refs(rep)[-1]
-                break
-    if ctx_id is None or not body(ctx_id):
-        raise ExportError("no shape representation context found for the product in the written file")
-    block = _attribute_entities(rows, pd_id, ctx_id, max_id + 1)
-    return text[:end] + block + text[end:]
+    name: str
+    face: object
+    rgb: tuple[float, float, float]
+    attributes: Mapping[str, str | int | float] = {}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -286,10 +202,22 @@ def _ensure_curves3d(shape) -> None:
         ex.Next()
 
 
-def _colour(rgb):
-    from OCP.Quantity import Quantity_Color, Quantity_TOC_sRGB
+def _wires(face) -> list:
+    """The face's wires, the outer one first (``BRepTools::OuterWire``), then the holes in order."""
+    from OCP.BRepTools import BRepTools
+    from OCP.TopAbs import TopAbs_WIRE
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS
 
-    return Quantity_Color(*rgb, Quantity_TOC_sRGB)
+    outer = BRepTools.OuterWire_s(face)
+    rest = []
+    ex = TopExp_Explorer(face, TopAbs_WIRE)
+    while ex.More():
+        w = TopoDS.Wire_s(ex.Current())
+        if outer.IsNull() or not w.IsSame(outer):
+            rest.append(w)
+        ex.Next()
+    return ([] if outer.IsNull() else [outer]) + rest
 
 
 class _Doc:
@@ -304,6 +232,7 @@ class _Doc:
         XCAFDoc_DocumentTool.SetLengthUnit_s(self.doc, 0.001)
         self.shapes = XCAFDoc_DocumentTool.ShapeTool_s(self.doc.Main())
         self.colours = XCAFDoc_DocumentTool.ColorTool_s(self.doc.Main())
+        self.rows: dict[str, list[tuple[str, str, str]]] = {}
 
     def name(self, label, name: str) -> None:
         from OCP.TCollection import TCollection_ExtendedString
@@ -311,20 +240,45 @@ class _Doc:
 
         TDataStd_Name.Set_s(label, TCollection_ExtendedString(name, True))
 
-    def colour(self, label, rgb) -> None:
-        from OCP.XCAFDoc import XCAFDoc_ColorSurf
+    def colour(self, label, rgb, *, curve: bool = False) -> None:
+        from OCP.Quantity import Quantity_Color, Quantity_TOC_sRGB
+        from OCP.XCAFDoc import XCAFDoc_ColorCurv, XCAFDoc_ColorSurf
 
-        self.colours.SetColor(label, _colour(rgb), XCAFDoc_ColorSurf)
+        self.colours.SetColor(label, Quantity_Color(*rgb, Quantity_TOC_sRGB),
+                              XCAFDoc_ColorCurv if curve else XCAFDoc_ColorSurf)
 
-    def sub_face(self, parent, face, name: str, rgb) -> None:
-        sub = self.shapes.AddSubShape(parent, face)
+    def sub_shape(self, parent, shape, name: str, rgb=None):
+        sub = self.shapes.AddSubShape(parent, shape)
         if sub.IsNull():
-            raise ExportError(f"face {name!r} is not a sub-shape of its part (internal error)")
+            raise ExportError(f"{name!r} is not a sub-shape of its part (internal error)")
         self.name(sub, name)
-        self.colour(sub, rgb)
+        if rgb is not None:
+            self.colour(sub, rgb)
+        return sub
 
-    def write(self, path: Path, rows: list[tuple[str, str, str]] | None = None) -> None:
-        """Write the document as STEP (AP242, mm) to ``path``, appending attribute entities."""
+    def region(self, name: str, face, rgb, attributes: Mapping | None = None):
+        """A part label: the shell of the face, the face and its wires named, the face coloured."""
+        lab = self.shapes.AddShape(_shell([face]), False, False)
+        self.name(lab, name)
+        self.sub_shape(lab, face, name, rgb)
+        for wire, wire_name in zip(wires := _wires(face), boundary_names(name, len(wires)), strict=True):
+            self.sub_shape(lab, wire, wire_name)
+        self.attributes(name, attributes)
+        return lab
+
+    def attributes(self, product: str, attributes: Mapping | None) -> None:
+        if attributes:
+            if product in self.rows:
+                raise ValueError(f"two products named {product!r} carry attributes")
+            self.rows[product] = attribute_rows(attributes)
+
+    def component(self, assembly, part, name: str) -> None:
+        from OCP.TopLoc import TopLoc_Location
+
+        self.name(self.shapes.AddComponent(assembly, part, TopLoc_Location()), name)
+
+    def write(self, path: Path) -> None:
+        """Write the document as STEP (AP242, mm) to ``path``, with the attributes of :meth:`attributes`."""
         from OCP.IFSelect import IFSelect_RetDone
         from OCP.Interface import Interface_Static
         from OCP.STEPCAFControl import STEPCAFControl_Writer
@@ -353,14 +307,8 @@ class _Doc:
                 raise ExportError(f"OpenCascade could not translate {path.name} to STEP")
             if writer.Write(str(tmp)) != IFSelect_RetDone:
                 raise ExportError(f"OpenCascade could not write {tmp}")
-            data = tmp.read_bytes()
-            if rows or not data.isascii():
-                # OCC 7.9 writes non-ASCII names as raw UTF-8; Part 21 wants \X2\ escapes
-                # (they can only stand in strings, where the escape is what they mean)
-                text = data.decode("ascii") if data.isascii() else _NON_ASCII.sub(_escape_run, data.decode("utf-8"))
-                if rows:
-                    text = _append_attributes(text, rows)
-                tmp.write_bytes(text.encode("ascii"))
+            text = canonical_order(escape_non_ascii(tmp.read_bytes()))
+            tmp.write_bytes(append_attributes(text, self.rows).encode("ascii"))
             os.replace(tmp, path)
         except OSError as exc:
             raise ExportError(f"cannot write {path}: {exc}") from exc
@@ -394,7 +342,7 @@ def write_region_step(
     rgb: tuple[float, float, float],
     attributes: Mapping[str, str | float | int],
 ) -> None:
-    """Write one region as a STEP file: one product, one named and coloured face, attributes.
+    """Write one region as a STEP file: one product, one named and coloured face, named wires, attributes.
 
     Parameters
     ----------
@@ -404,13 +352,15 @@ def write_region_step(
         The trimmed region face, mm. Missing 3D edge curves are built in place at
         ``TOL.edge_tol_mm``.
     name : str
-        Name of the product and of the face (``"R01"``).
+        Name of the product and of the face (``"R01"``); the face's wires are named
+        :func:`boundary_names` (``R01_boundary``, ``R01_boundary_hole1``, ...).
     rgb : (3,) float
         sRGB colour of the face, each in 0..1 (see :data:`KIND_COLOURS`).
     attributes : mapping of str -> str | int | float
-        User-defined attributes on the product, in the given order: floats become
-        REAL_REPRESENTATION_ITEMs (read back as the same double), ints (32-bit)
-        INTEGER_REPRESENTATION_ITEMs and strings DESCRIPTIVE_REPRESENTATION_ITEMs.
+        User-defined attributes on the product, in the given order (:func:`region_attributes`
+        makes them from a manifest entry): floats become REAL_REPRESENTATION_ITEMs (read back as
+        the same double), ints (32-bit) INTEGER_REPRESENTATION_ITEMs and strings
+        DESCRIPTIVE_REPRESENTATION_ITEMs.
 
     Raises
     ------
@@ -424,15 +374,12 @@ def write_region_step(
     path = Path(path)
     name = _check_name(name)
     rgb = _check_rgb(rgb)
-    rows = _check_attributes(attributes)
     f = _as_face(face)
-    _ensure_curves3d(f)
     d = _Doc()
-    shell = _shell([f])
-    lab = d.shapes.AddShape(shell, False, False)
-    d.name(lab, name)
-    d.sub_face(lab, f, name, rgb)
-    d.write(path, rows)
+    d.attributes(name, attributes)  # checked before anything is built
+    _ensure_curves3d(f)
+    d.region(name, f, rgb)
+    d.write(path)
 
 
 def _face_key(face):
@@ -479,85 +426,158 @@ def _match_faces(solid, faces) -> list:
     return out
 
 
+def _parts(parts) -> list[AssemblyPart]:
+    """Checked parts: names, faces, colours; names unique."""
+    if not parts:
+        raise ValueError("an assembly needs at least one region face")
+    items = []
+    for p in parts:
+        n, f, c, *a = p
+        items.append(AssemblyPart(_check_name(n), _as_face(f), _check_rgb(c), (a[0] if a else None) or {}))
+    names = [p.name for p in items]
+    if len(set(names)) != len(names):
+        raise ValueError(f"region names repeat: {sorted({n for n in names if names.count(n) > 1})}")
+    return items
+
+
 def write_assembly_step(
     path: str | os.PathLike,
-    parts: Sequence[tuple[str, object, tuple[float, float, float]]],
+    parts: Sequence[AssemblyPart | tuple],
     *,
     solid: tuple[str, object, tuple[float, float, float]] | None = None,
     name: str = "freeseg",
 ) -> None:
-    """Write every region face, named and coloured, into one STEP file (optionally with the solid).
+    """Write the regions as an assembly: one named, coloured component with attributes per region.
 
-    Without ``solid``: one product ``name`` whose shape is an open shell of all region faces
-    (faces that share edges keep sharing them in the file), each face named and coloured.
+    The top product ``name`` is an assembly; every region is a component: a product and an
+    instance named after it (``R01``), whose shape is an open shell with the region's face (named
+    and coloured like the product), the face's wires named :func:`boundary_names`, and the
+    region's attributes on the product, as in its region file. OpenCascade's XCAF reader (and
+    FreeCAD) show one object per region.
 
-    With ``solid``: an assembly ``name`` with the solid as a component product (named, coloured
-    ``solid_rgb``); each region face that is one of the solid's faces (the same face, or a copy of
-    it: same area and centroid) is named and coloured as that sub-face of the solid, for CAM users
-    who pick faces by name or colour. Region faces not found on the solid become one extra
-    component each (a product with the named, coloured face).
+    With ``solid``, the workpiece block is one more component, a product named ``solid[0]`` in
+    ``solid[2]``; those of its faces that are region faces (the same face, or a copy: same area
+    within 1e-7 relative and centroid within 1e-4 mm, e.g. the block's top split along the
+    regions) are named and coloured as their regions too, for CAM users who pick faces on the block.
 
     Parameters
     ----------
     path : path-like
-    parts : sequence of (name, face, rgb)
-        Region name (``"R01"``), ``cadquery.Face`` / ``TopoDS_Face`` and sRGB colour in 0..1.
+    parts : sequence of AssemblyPart or (name, face, rgb[, attributes])
+        The regions, in order.
     solid : (name, shape, rgb), optional
         The workpiece (``cadquery.Solid`` / ``TopoDS_Shape``), mm.
     name : str
-        Name of the top product.
+        Name of the top product (no region may take it).
 
     Raises
     ------
     TypeError, ValueError
-        As :func:`write_region_step` (bad faces, names or colours; duplicate names).
+        As :func:`write_region_step` (bad faces, names, colours or attributes); repeated names.
     ExportError
         OpenCascade could not translate or write the file.
     """
     path = Path(path)
     name = _check_name(name)
-    if not parts:
-        raise ValueError("an assembly needs at least one region face")
-    items = [(_check_name(n), _as_face(f), _check_rgb(c)) for n, f, c in parts]
-    names = [n for n, _, _ in items]
+    items = _parts(parts)
+    others = [name] + ([_check_name(solid[0])] if solid is not None else [])
+    names = [p.name for p in items] + others
     if len(set(names)) != len(names):
-        raise ValueError(f"region names repeat: {sorted({n for n in names if names.count(n) > 1})}")
+        raise ValueError(f"names repeat: {sorted({n for n in names if names.count(n) > 1})}")
     d = _Doc()
-    if solid is None:
-        shell = _shell([f for _, f, _ in items])
-        _ensure_curves3d(shell)
-        root = d.shapes.AddShape(shell, False, False)
-        d.name(root, name)
-        for n, f, c in items:
-            d.sub_face(root, f, n, c)
-        d.write(path)
-        return
-
-    s_name, s_shape, s_rgb = solid
-    s_name, s_rgb = _check_name(s_name), _check_rgb(s_rgb)
-    shape = _topods(s_shape)
-    if shape is None or shape.IsNull():
-        raise TypeError("the solid is an empty shape")
-    _ensure_curves3d(shape)
-    from OCP.TopLoc import TopLoc_Location
-
+    for p in items:
+        d.attributes(p.name, p.attributes)
     asm = d.shapes.NewShape()
     d.name(asm, name)
-    part = d.shapes.AddShape(shape, False, False)
-    d.name(part, s_name)
-    d.colour(part, s_rgb)
-    ref = d.shapes.AddComponent(asm, part, TopLoc_Location())
-    d.name(ref, s_name)
-    matched = _match_faces(shape, [f for _, f, _ in items])
-    for (n, f, c), own in zip(items, matched, strict=True):
-        if own is not None:
-            d.sub_face(part, own, n, c)
-            continue
-        _ensure_curves3d(f)
-        lab = d.shapes.AddShape(_shell([f]), False, False)
-        d.name(lab, n)
-        d.sub_face(lab, f, n, c)
-        d.name(d.shapes.AddComponent(asm, lab, TopLoc_Location()), n)
+    if solid is not None:
+        s_name, s_shape, s_rgb = solid
+        s_rgb = _check_rgb(s_rgb)
+        shape = _topods(s_shape)
+        if shape is None or shape.IsNull():
+            raise TypeError("the solid is an empty shape")
+        _ensure_curves3d(shape)
+        matched = _match_faces(shape, [p.face for p in items])
+        # the block's own faces (new TShapes, the same geometry): a face shared with a region
+        # component took that component's colour in OpenCascade's writer (FreeCAD showed it grey)
+        from OCP.BRepBuilderAPI import BRepBuilderAPI_Copy
+
+        copier = BRepBuilderAPI_Copy(shape, False, False)
+        block = d.shapes.AddShape(copier.Shape(), False, False)
+        d.name(block, s_name)
+        d.colour(block, s_rgb)
+        for p, own in zip(items, matched, strict=True):
+            if own is not None:
+                d.sub_shape(block, copier.ModifiedShape(own), p.name, p.rgb)
+        d.component(asm, block, s_name)
+    for p in items:
+        _ensure_curves3d(p.face)
+        d.component(asm, d.region(p.name, p.face, p.rgb), p.name)
+    d.shapes.UpdateAssemblies()
+    d.write(path)
+
+
+def _compound(shapes):
+    """The shapes in one compound (free wires: written as one GEOMETRIC_CURVE_SET of 3D curves each)."""
+    from OCP.BRep import BRep_Builder
+    from OCP.TopoDS import TopoDS_Compound
+
+    b = BRep_Builder()
+    comp = TopoDS_Compound()
+    b.MakeCompound(comp)
+    for w in shapes:
+        b.Add(comp, w)
+    return comp
+
+
+def write_boundaries_step(
+    path: str | os.PathLike,
+    parts: Sequence[AssemblyPart | tuple],
+    *,
+    name: str = "boundaries",
+) -> None:
+    """Write every region's boundary as a named set of 3D curves on the surface: ``boundaries.step``.
+
+    An assembly ``name`` with one component per region, a product and an instance named
+    ``R01_boundary`` (:func:`boundary_names`), whose shape is the outer and inner wires of the
+    region's face as free curves (the edges' 3D curves, on the surface within ``TOL.edge_tol_mm``;
+    STEP: a GEOMETRIC_CURVE_SET of TRIMMED_CURVEs), coloured in the region's colour (a curve colour),
+    with the part's attributes (e.g. ``region_id``, ``kind``) on the product. For CAM systems that
+    contain a finishing operation by boundary curves.
+
+    Parameters
+    ----------
+    path : path-like
+    parts : sequence of AssemblyPart or (name, face, rgb[, attributes])
+        The regions (their names ``R01``..., their faces).
+    name : str
+        The top product.
+
+    Raises
+    ------
+    TypeError, ValueError, ExportError
+        As :func:`write_assembly_step`.
+    """
+    path = Path(path)
+    name = _check_name(name)
+    items = _parts(parts)
+    d = _Doc()
+    products = [boundary_names(p.name, 1)[0] for p in items]
+    if name in products:
+        raise ValueError(f"the top product {name!r} repeats a boundary's name")
+    for p, prod in zip(items, products, strict=True):
+        d.attributes(prod, p.attributes)
+    asm = d.shapes.NewShape()
+    d.name(asm, name)
+    for p, prod in zip(items, products, strict=True):
+        _ensure_curves3d(p.face)
+        wires = _wires(p.face)
+        lab = d.shapes.AddShape(_compound(wires), False, False)
+        d.name(lab, prod)
+        d.colour(lab, p.rgb, curve=True)
+        for wire, wire_name in zip(wires, boundary_names(p.name, len(wires)), strict=True):
+            # named and coloured: the writer names and styles the wire's GEOMETRIC_CURVE_SET
+            d.colour(d.sub_shape(lab, wire, wire_name), p.rgb, curve=True)
+        d.component(asm, lab, prod)
     d.shapes.UpdateAssemblies()
     d.write(path)
 
@@ -586,6 +606,12 @@ class StepMetadata:
         The faces of the file's free shapes (with their locations).
     named_faces : dict of str -> cadquery.Face
         The faces that carry a name of their own (named sub-shape labels).
+    attributes_by_name : dict of str -> dict
+        The user-defined attributes per named label that has any (in an assembly: per component
+        product, ``"R01" -> {"region_id": "R01", ...}``).
+    shapes_by_name : dict of str -> list of TopoDS_Shape
+        The shape of every named label, per name (a region's product, instance and face all take
+        its name; its wires ``R01_boundary``, ...), in the walk's order.
     """
 
     names: list[str] = field(default_factory=list)
@@ -594,6 +620,8 @@ class StepMetadata:
     attributes: dict[str, str | float | int] = field(default_factory=dict)
     faces: list = field(default_factory=list)
     named_faces: dict = field(default_factory=dict)
+    attributes_by_name: dict[str, dict] = field(default_factory=dict)
+    shapes_by_name: dict[str, list] = field(default_factory=dict)
 
 
 def _from_code_units(text: str) -> str:
@@ -625,6 +653,22 @@ def _attribute_keys(model) -> list[str]:
             if pd is not None and pd.Name() is not None:
                 keys.append(pd.Name().ToCString())
     return list(dict.fromkeys(keys))
+
+
+def _named_data(nd, keys: list[str]) -> dict:
+    """The values of ``keys`` a ``TDataStd_NamedData`` holds: strings, reals and integers."""
+    from OCP.TCollection import TCollection_ExtendedString
+
+    out: dict[str, str | float | int] = {}
+    for k in keys:
+        ek = TCollection_ExtendedString(k, True)
+        if nd.HasString(ek):
+            out[k] = _from_code_units(nd.GetString(ek).ToExtString())
+        elif nd.HasReal(ek):
+            out[k] = nd.GetReal(ek)
+        elif nd.HasInteger(ek):
+            out[k] = nd.GetInteger(ek)
+    return out
 
 
 def read_step_metadata(path: str | os.PathLike) -> StepMetadata:
@@ -687,6 +731,8 @@ def read_step_metadata(path: str | os.PathLike) -> StepMetadata:
     colours: dict[str, tuple[float, float, float]] = {}
     attributes: dict[str, str | float | int] = {}
     named_faces: dict = {}
+    by_name: dict[str, dict] = {}
+    shapes_by_name: dict[str, list] = {}
     n_coloured = 0
     seen = 0
     while todo and seen < 1_000_000:
@@ -699,19 +745,17 @@ def read_step_metadata(path: str | os.PathLike) -> StepMetadata:
             nm = a.Get().ToExtString()
             names.append(nm)
             shape = XCAFDoc_ShapeTool.GetShape_s(lab)
-            if not shape.IsNull() and shape.ShapeType() == TopAbs_FACE:
-                named_faces[nm] = cq.Face(TopoDS.Face_s(shape))
+            if not shape.IsNull():
+                shapes_by_name.setdefault(nm, []).append(shape)
+                if shape.ShapeType() == TopAbs_FACE:
+                    named_faces[nm] = cq.Face(TopoDS.Face_s(shape))
         if lab.IsAttribute(TDataStd_NamedData.GetID_s()):
             nd = TDataStd_NamedData()
             lab.FindAttribute(TDataStd_NamedData.GetID_s(), nd)
-            for k in keys:
-                ek = TCollection_ExtendedString(k, True)
-                if nd.HasString(ek):
-                    attributes[k] = _from_code_units(nd.GetString(ek).ToExtString())
-                elif nd.HasReal(ek):
-                    attributes[k] = nd.GetReal(ek)
-                elif nd.HasInteger(ek):
-                    attributes[k] = nd.GetInteger(ek)
+            own = _named_data(nd, keys)
+            attributes.update(own)
+            if nm is not None and own:
+                by_name.setdefault(nm, {}).update(own)
         c = Quantity_Color()
         for t in (XCAFDoc_ColorGen, XCAFDoc_ColorSurf, XCAFDoc_ColorCurv):
             if XCAFDoc_ColorTool.GetColor_s(lab, t, c):
@@ -734,4 +778,4 @@ def read_step_metadata(path: str | os.PathLike) -> StepMetadata:
         while ex.More():
             faces.append(cq.Face(TopoDS.Face_s(ex.Current())))
             ex.Next()
-    return StepMetadata(names, n_coloured, colours, attributes, faces, named_faces)
+    return StepMetadata(names, n_coloured, colours, attributes, faces, named_faces, by_name, shapes_by_name)
