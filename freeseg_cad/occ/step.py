@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
+import numpy as np
+
 from ..constants import KIND_COLOURS, SOLID_COLOUR, TOL
 from ..errors import ExportError
 from .part21 import (
@@ -383,7 +385,8 @@ def write_region_step(
 
 
 def _face_key(face):
-    """Area (mm²) and centroid of a face, for matching copies of a face."""
+    """Area (mm²) and centroid of a face, for matching copies of a face (slow on big B-splines:
+    seconds per face at 1e6 points; the last resort of :func:`_match_faces`)."""
     from OCP.BRepGProp import BRepGProp
     from OCP.GProp import GProp_GProps
 
@@ -393,9 +396,29 @@ def _face_key(face):
     return g.Mass(), (c.X(), c.Y(), c.Z())
 
 
-def _match_faces(solid, faces) -> list:
-    """For each face, the solid's face that is the same (shared TShape) or its geometric copy
-    (area within 1e-7 relative and centroid within 1e-4 mm); None where there is none."""
+def _corners(face) -> np.ndarray:
+    """The face's vertices, (k, 3) mm, sorted: the same for a face and its sewn or split copy."""
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_VERTEX
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    m = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(face, TopAbs_VERTEX, m)
+    pts = [BRep_Tool.Pnt_s(TopoDS.Vertex_s(m.FindKey(i))) for i in range(1, m.Extent() + 1)]
+    a = np.array([(p.X(), p.Y(), p.Z()) for p in pts], float).reshape(-1, 3)
+    return a[np.lexsort(a.T[::-1])]
+
+
+def _match_faces(solid, faces, *, tol_mm: float = 1e-4) -> list:
+    """For each face, the solid's face that is it or its copy; None where there is none.
+
+    In order of cost: the same face (shared TShape); the one face of the solid with the same
+    vertices (within ``tol_mm``: sewing and splitting keep them); and only for faces still without
+    a match, a copy with the same area (1e-7 relative) and centroid (within ``tol_mm``), by precise
+    integration.
+    """
     from OCP.TopAbs import TopAbs_FACE
     from OCP.TopExp import TopExp_Explorer
     from OCP.TopoDS import TopoDS
@@ -406,23 +429,30 @@ def _match_faces(solid, faces) -> list:
         own.append(TopoDS.Face_s(ex.Current()))
         ex.Next()
     used: set[int] = set()
-    out = []
-    keys = None
-    for f in faces:
+    out: list = [None] * len(faces)
+    corners = None
+    for k, f in enumerate(faces):
         hit = next((i for i, g in enumerate(own) if i not in used and g.IsSame(f)), None)
         if hit is None:
-            if keys is None:
-                keys = [_face_key(g) for g in own]
-            a, c = _face_key(f)
-            for i, (ag, cg) in enumerate(keys):
-                if i in used:
-                    continue
-                if abs(ag - a) <= 1e-7 * max(a, 1.0) and math.dist(c, cg) <= 1e-4:
-                    hit = i
-                    break
+            corners = corners if corners is not None else [_corners(g) for g in own]
+            c = _corners(f)
+            same = [i for i, g in enumerate(corners) if i not in used and g.shape == c.shape
+                    and (len(c) == 0 or float(np.abs(g - c).max()) <= tol_mm)]
+            hit = same[0] if len(same) == 1 and len(c) > 0 else None
         if hit is not None:
             used.add(hit)
-        out.append(None if hit is None else own[hit])
+            out[k] = own[hit]
+    keys = None
+    for k, f in enumerate(faces):
+        if out[k] is not None:
+            continue
+        keys = keys if keys is not None else {i: _face_key(g) for i, g in enumerate(own) if i not in used}
+        a, c = _face_key(f)
+        hit = next((i for i, (ag, cg) in keys.items() if i not in used and abs(ag - a) <= 1e-7 * max(a, 1.0)
+                    and math.dist(c, cg) <= tol_mm), None)
+        if hit is not None:
+            used.add(hit)
+            out[k] = own[hit]
     return out
 
 
