@@ -65,7 +65,8 @@ def main() -> None:
             from freeseg_cad.occ.solid import block_solid
 
             block = ("workpiece", block_solid(res.surface, [r.shape for r in regions]), SOLID_COLOUR)
-            fig["assembly_solid_s"] = _timed(lambda: S.write_assembly_step(asm, parts, solid=block), args.repeat)
+            fig["assembly_solid_s"] = _timed(lambda: S.write_assembly_step(asm, parts, solid=block),
+                                             args.repeat)
             fig["assembly_solid_mb"] = round(os.path.getsize(asm) / 1e6, 2)
 
         def region_files():

@@ -11,6 +11,7 @@ first in a CQ-editor script, before anything of ``freeseg_cad`` runs::
     res = fs.segment("part.txt", toolpaths=False)
     fsq.show_segmentation(res, show_object, cloud=True)        # regions in their kinds' colours
     faces = cq.Workplane().freeseg_segment(res).vals()        # or straight from a cloud
+    show_object(fsq.display_object(faces[0]), name="R01")     # meshed to fit the part, not CQ-editor's 1e-5
 
 Nothing in ``freeseg_cad`` itself depends on CQ-editor or Qt. docs/cq_editor.md has the details.
 """
@@ -20,10 +21,14 @@ from __future__ import annotations
 import sys
 
 from .plugin import (
+    DISPLAY_ANGLE_RAD,
+    DISPLAY_DEFLECTION,
     MARKER,
     METHOD_NAME,
     cloud_compound,
     colour_of,
+    display_deflection_mm,
+    display_object,
     freeseg_segment,
     is_ours,
     register,
@@ -33,10 +38,14 @@ from .plugin import (
 )
 
 __all__ = [
+    "DISPLAY_ANGLE_RAD",
+    "DISPLAY_DEFLECTION",
     "MARKER",
     "METHOD_NAME",
     "cloud_compound",
     "colour_of",
+    "display_deflection_mm",
+    "display_object",
     "freeseg_segment",
     "is_ours",
     "register",

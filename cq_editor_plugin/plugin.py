@@ -5,6 +5,16 @@ convention: a plain function with ``self`` first that returns ``self.newObject([
 :func:`show_segmentation` hands every region face to CQ-editor's ``show_object`` in its kind's
 colour, named by its id. Nothing here needs Qt: ``show_object`` is whatever callable the host
 provides (CQ-editor injects one into every script it runs).
+
+Meshing for display. CQ-editor 0.7 shows a cadquery object as an ``AIS_Shape`` whose mesh comes
+from its viewer's deviation (preference "Deviation" 1e-5 of the object's size, "Angular deviation"
+0.1 rad, ``AIS_InteractiveContext::SetDeviationCoefficient``): on the fitted B-spline faces that is
+seconds to minutes (a 2 mm thickened region of the 40 mm ``paper`` part did not finish in 90 s),
+with CQ-editor's window frozen meanwhile. Its ``show_object`` options (``color``, ``alpha``,
+``rgba``, ``edgecolor``) cannot change that, but it displays an ``AIS_InteractiveObject`` as it is
+(``cq_utils.make_AIS``): :func:`display_object` makes one whose drawer has its own absolute
+deflection fitting the part (:func:`display_deflection_mm`), meshed once beforehand with
+``BRepMesh_IncrementalMesh`` on all cores, and :func:`show_segmentation` shows those.
 """
 
 from __future__ import annotations
@@ -24,6 +34,10 @@ __all__ = [
     "cloud_compound",
     "colour_of",
     "srgb_to_linear",
+    "display_object",
+    "display_deflection_mm",
+    "DISPLAY_DEFLECTION",
+    "DISPLAY_ANGLE_RAD",
 ]
 
 #: Name of the method on ``cadquery.Workplane``.
@@ -35,6 +49,12 @@ MARKER = "__freeseg_cad_plugin__"
 _DEFAULT_EDGE_COLOUR = "#1a1a1a"
 _CLOUD_COLOUR = (0.02, 0.02, 0.02)  # linear RGB: a dark grey
 _CLOUD_POINTS = 2000
+
+#: Chordal deflection of the display mesh as a share of the object's largest extent (0.04 mm on a
+#: 40 mm part, 0.1 mm on a 100 mm part: under a pixel at a full-screen view).
+DISPLAY_DEFLECTION = 1e-3
+#: Angular deflection of the display mesh (20 degrees between neighbouring facet normals at most).
+DISPLAY_ANGLE_RAD = 0.35
 
 
 def _collect_modules() -> None:
@@ -149,8 +169,15 @@ def unregister(*, name: str = METHOD_NAME) -> bool:
 # display
 # ------------------------------------------------------------------------------------------------
 def srgb_to_linear(rgb) -> tuple[float, float, float]:
-    """sRGB (0..1) to linear RGB (0..1), the IEC 61966-2-1 transfer function OpenCascade uses."""
-    return tuple(float(c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4) for c in rgb[:3])
+    """sRGB (0..1) to linear RGB (0..1), converted by OpenCascade's ``Quantity_Color``.
+
+    >>> [round(c, 3) for c in srgb_to_linear((0.0, 0.447, 0.698))]
+    [0.0, 0.168, 0.445]
+    """
+    from OCP.Quantity import Quantity_Color, Quantity_TOC_RGB, Quantity_TOC_sRGB
+
+    r, g, b = (float(c) for c in rgb[:3])
+    return tuple(float(c) for c in Quantity_Color(r, g, b, Quantity_TOC_sRGB).Values(Quantity_TOC_RGB))
 
 
 def colour_of(kind: str) -> tuple[float, float, float]:
@@ -194,6 +221,110 @@ def cloud_compound(points, *, max_points: int = _CLOUD_POINTS):
     return cq.Compound.makeCompound([cq.Vertex.makeVertex(*map(float, q)) for q in p[::step]])
 
 
+def _compound(obj):
+    """``obj`` (a Workplane, a Shape, a TopoDS_Shape or a list of those) as one ``TopoDS_Shape``,
+    the way CQ-editor's ``cq_utils.to_compound`` collects what it shows."""
+    import cadquery as cq
+    from OCP.TopoDS import TopoDS_Shape
+
+    items = obj if isinstance(obj, (list, tuple)) else [obj]
+    vals = []
+    for it in items:
+        if isinstance(it, cq.Workplane):
+            vals += [v for v in it.vals() if isinstance(v, cq.Shape)]
+        elif isinstance(it, cq.Shape):
+            vals.append(it)
+        elif isinstance(it, TopoDS_Shape):
+            vals.append(cq.Shape.cast(it))
+        else:
+            raise TypeError(f"display_object: cannot show a {type(it).__name__}")
+    if not vals:
+        raise ValueError("display_object: nothing to show (no shapes)")
+    return vals[0].wrapped if len(vals) == 1 else cq.Compound.makeCompound(vals).wrapped
+
+
+def display_deflection_mm(obj) -> float:
+    """The chordal deflection (mm) that fits ``obj``: :data:`DISPLAY_DEFLECTION` of its largest
+    bounding-box extent (at least 1 µm)."""
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+
+    box = Bnd_Box()
+    BRepBndLib.Add_s(_compound(obj), box, False)
+    if box.IsVoid():
+        return 1e-3
+    x0, y0, z0, x1, y1, z1 = box.Get()
+    return max(DISPLAY_DEFLECTION * max(x1 - x0, y1 - y0, z1 - z0), 1e-3)
+
+
+def display_object(obj, *, deflection_mm: float | None = None, angle_rad: float = DISPLAY_ANGLE_RAD):
+    """An ``AIS_Shape`` of ``obj`` that CQ-editor displays without meshing it again.
+
+    CQ-editor's ``show_object`` takes it as it is (its options -- colour, opacity, edge colour --
+    still apply). The drawer has its own absolute deflection, so the viewer's deviation
+    preference (1e-5 of the size) does not reach it, and the shape is meshed here at that
+    deflection with ``BRepMesh_IncrementalMesh`` in parallel: the viewer finds the mesh fine
+    enough and keeps it. A mesh the shape already has at a finer deflection is kept too.
+
+    Parameters
+    ----------
+    obj : cadquery.Workplane, cadquery.Shape, TopoDS_Shape or a list of those
+    deflection_mm : float, optional
+        Chordal deflection of the display mesh; default :func:`display_deflection_mm`.
+    angle_rad : float
+        Angular deflection.
+
+    Returns
+    -------
+    OCP.AIS.AIS_Shape
+        In CQ-editor's object tree the item then holds this display object rather than the
+        cadquery shape (keep the shape in your script to export it).
+
+    Raises
+    ------
+    TypeError, ValueError
+        Nothing to show, a deflection or angle that is not positive.
+    """
+    from OCP.AIS import AIS_Shape
+    from OCP.Aspect import Aspect_TOD_ABSOLUTE
+    from OCP.BRepMesh import BRepMesh_IncrementalMesh
+
+    shape = _compound(obj)
+    defl = display_deflection_mm(shape) if deflection_mm is None else float(deflection_mm)
+    if not (defl > 0.0 and angle_rad > 0.0):
+        raise ValueError(f"display_object: deflection {defl} mm and angle {angle_rad} rad must be positive")
+    BRepMesh_IncrementalMesh(shape, defl, False, float(angle_rad), True)
+    ais = AIS_Shape(shape)
+    drawer = ais.Attributes()
+    drawer.SetTypeOfDeflection(Aspect_TOD_ABSOLUTE)
+    # the viewer meshes again where a face's mesh is coarser than the drawer's deflection, and
+    # BRepMesh records what it reached (a little over the request here and there)
+    drawer.SetMaximalChordialDeviation(max(defl, _mesh_deflection(shape)))
+    drawer.SetDeviationAngle(float(angle_rad))
+    # an own angle that differs from the drawer's "previous" one makes AIS_Shape clear the mesh
+    # (StdPrs_ToolTriangulatedShape::ClearOnOwnDeflectionChange): this mesh is made with it
+    drawer.UpdatePreviousDeviationAngle()
+    return ais
+
+
+def _mesh_deflection(shape) -> float:
+    """The largest deflection recorded on the faces' meshes (0 without faces)."""
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS
+
+    worst = 0.0
+    ex = TopExp_Explorer(shape, TopAbs_FACE)
+    while ex.More():
+        tri = BRep_Tool.Triangulation_s(TopoDS.Face_s(ex.Current()), TopLoc_Location())
+        if tri is not None:
+            worst = max(worst, tri.Deflection())
+        ex.Next()
+    return worst
+
+
 def show_segmentation(
     result,
     show_object: Callable,
@@ -204,6 +335,8 @@ def show_segmentation(
     workpiece_alpha: float = 0.35,
     edges: str | tuple | None = _DEFAULT_EDGE_COLOUR,
     prefix: str = "",
+    mesh: bool | None = None,
+    deflection_mm: float | None = None,
 ) -> dict[str, tuple[object, dict]]:
     """Show every region face in its kind's colour, named by its id, with ``show_object``.
 
@@ -230,11 +363,21 @@ def show_segmentation(
         of one kind stay apart; None for CQ-editor's default drawing.
     prefix : str
         Put before every name (to show several results in one script).
+    mesh : bool, optional
+        Hand ``show_object`` display objects (:func:`display_object`: meshed here at a deflection
+        fitting the part, so CQ-editor never meshes the B-spline faces at its own, far finer
+        deviation) instead of the cadquery shapes. Default: True for CQ-editor's ``show_object``
+        (a function of its ``cq_editor`` package), False for any other (other viewers want
+        cadquery objects).
+    deflection_mm : float, optional
+        Chordal deflection of those meshes; default :func:`display_deflection_mm` of all the
+        region faces together (one value for the whole part).
 
     Returns
     -------
     dict
-        ``name -> (shape, options)`` for everything shown, in the order shown.
+        ``name -> (shape, options)`` for everything shown, in the order shown: the cadquery
+        shapes, also where ``show_object`` was handed their display objects.
 
     Raises
     ------
@@ -248,16 +391,22 @@ def show_segmentation(
     if not regions:
         raise ValueError("show_segmentation: the result has no regions (was it made by freeseg_cad.segment?)")
     shown: dict[str, tuple[object, dict]] = {}
+    if mesh is None:  # CQ-editor's show_object is a closure of its Debugger
+        mesh = str(getattr(show_object, "__module__", "")).startswith("cq_editor")
+    faces = [r.face for r in regions]
+    if mesh and deflection_mm is None:
+        deflection_mm = display_deflection_mm(faces)
 
     def show(obj, name: str, options: dict) -> None:
-        show_object(obj, name=name, options=options)
+        shown_obj = display_object(obj, deflection_mm=deflection_mm) if mesh else obj
+        show_object(shown_obj, name=name, options=options)
         shown[name] = (obj, options)
 
-    for r in regions:
+    for r, face in zip(regions, faces, strict=True):
         opts = {"color": colour_of(r.kind), "alpha": float(alpha)}
         if edges is not None:
             opts["edgecolor"] = edges
-        show(r.face, f"{prefix}{r.id}", opts)
+        show(face, f"{prefix}{r.id}", opts)
     if cloud:
         n = _CLOUD_POINTS if cloud is True else int(cloud)
         show(
@@ -269,7 +418,7 @@ def show_segmentation(
         from freeseg_cad.occ.solid import block_solid
         from freeseg_cad.occ.step import SOLID_COLOUR
 
-        block = block_solid(result.surface, [r.face for r in regions])
+        block = block_solid(result.surface, faces)
         show(
             block,
             f"{prefix}workpiece",

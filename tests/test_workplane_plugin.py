@@ -159,6 +159,47 @@ def test_show_segmentation(result):
     assert calls[-1][2] == {"color": fsq.srgb_to_linear(SOLID_COLOUR), "alpha": 0.35}
 
 
+def test_show_segmentation_hands_over_display_objects(result):
+    """mesh=True (the default with CQ-editor's show_object): AIS_Shapes meshed once at one
+    deflection fitting the whole part, with their drawer's own absolute deflection."""
+    from OCP.AIS import AIS_Shape
+    from OCP.Aspect import Aspect_TOD_ABSOLUTE
+    from OCP.BRep import BRep_Tool
+    from OCP.TopLoc import TopLoc_Location
+
+    calls = []
+
+    def record(obj, name=None, options=None):
+        calls.append((obj, name, options))
+
+    shown = fsq.show_segmentation(result, record, workpiece=True, mesh=True)
+    names = [r.id for r in result.regions] + ["workpiece"]
+    assert [c[1] for c in calls] == names == list(shown)
+    u0, u1, v0, v1 = result.surface.domain
+    want = fsq.DISPLAY_DEFLECTION * max(u1 - u0, v1 - v0)  # the part's extent (its height is smaller)
+    assert fsq.display_deflection_mm([r.face for r in result.regions]) == pytest.approx(want, rel=1e-3)
+    for (ais, name, opts), r in zip(calls, result.regions, strict=False):
+        assert isinstance(ais, AIS_Shape) and ais.Shape().IsSame(r.face.wrapped)
+        d = ais.Attributes()
+        assert d.TypeOfDeflection() == Aspect_TOD_ABSOLUTE and d.HasOwnMaximalChordialDeviation()
+        assert want <= d.MaximalChordialDeviation() <= 3 * want
+        tri = BRep_Tool.Triangulation_s(r.face.wrapped, TopLoc_Location())
+        assert tri is not None and tri.NbTriangles() > 0 and tri.Deflection() <= d.MaximalChordialDeviation()
+        assert shown[name][0] is r.face and opts["color"] == fsq.colour_of(r.kind)
+    assert isinstance(shown["workpiece"][0], cq.Solid)
+
+
+def test_display_object_refuses_nothing_and_bad_deflections():
+    with pytest.raises(ValueError, match="nothing to show"):
+        fsq.display_object(cq.Workplane())
+    with pytest.raises(TypeError):
+        fsq.display_object("a box")
+    with pytest.raises(ValueError, match="positive"):
+        fsq.display_object(cq.Workplane().box(1, 1, 1), deflection_mm=0.0)
+    ais = fsq.display_object(cq.Workplane().box(10, 20, 30))
+    assert ais.Attributes().MaximalChordialDeviation() == pytest.approx(0.03)
+
+
 def test_colours_are_linear_for_cq_editor():
     """CQ-editor makes Quantity_Color(r, g, b, TOC_RGB) (linear) of the option: the plugin hands it
     the linear value of the sRGB kind colour, so the viewer shows the colour of the STEP files."""
@@ -169,6 +210,8 @@ def test_colours_are_linear_for_cq_editor():
         back = Quantity_Color(*lin, Quantity_TOC_RGB).Values(Quantity_TOC_sRGB)
         assert back == pytest.approx(srgb, abs=2e-3)
     assert len({fsq.colour_of(k) for k in KIND_COLOURS}) == 3
+    # IEC 61966-2-1 at a few known points: 0 -> 0, 1 -> 1, sRGB 0.5 -> linear 0.2140
+    assert fsq.srgb_to_linear((0.0, 1.0, 0.5)) == pytest.approx((0.0, 1.0, 0.21404), abs=1e-4)
 
 
 def test_show_segmentation_refuses_bad_input(result):

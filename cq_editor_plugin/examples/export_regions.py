@@ -3,7 +3,9 @@
 Open this file in CQ-editor and render it (F5). The OUTDIR (``OUTDIR`` below; the same folder
 ``freeseg segment CLOUD -o OUTDIR`` writes) is replaced at every render. Each region is read back
 from its own ``regions/Rxx.step`` and shown in its kind's colour, so what you see is what a CAM
-system will import; ``report.html`` in OUTDIR has the plots and tables.
+system will import; ``report.html`` in OUTDIR has the plots and tables. The faces are shown
+through ``fsq.display_object``: meshed once at a deflection fitting the part, not at CQ-editor's
+far finer viewer deviation.
 """
 
 import json
@@ -36,7 +38,8 @@ out = result.export(OUTDIR, force=True, report=REPORT)
 manifest = json.loads((out / "manifest.json").read_text())
 log(f"wrote {len(manifest['regions'])} regions to {out}" + (f"; see {out / 'report.html'}" if REPORT else ""))
 
-for region in manifest["regions"]:
-    face = cq.importers.importStep(str(out / region["step"])).val()  # the region as a CAM system sees it
-    show_object(face, name=region["id"],
+faces = [cq.importers.importStep(str(out / r["step"])).val() for r in manifest["regions"]]  # as CAM sees them
+tol = fsq.display_deflection_mm(faces)  # meshed once for display at a deflection fitting the part
+for region, face in zip(manifest["regions"], faces, strict=True):
+    show_object(fsq.display_object(face, deflection_mm=tol), name=region["id"],
                 options={"color": fsq.colour_of(region["kind"]), "alpha": 1.0, "edgecolor": "#1a1a1a"})
