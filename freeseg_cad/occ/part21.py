@@ -41,6 +41,7 @@ __all__ = [
     "escape_non_ascii",
     "append_attributes",
     "canonical_order",
+    "finish",
     "Part21Index",
 ]
 
@@ -217,6 +218,9 @@ class Part21Index:
                 else:
                     hi = mid + 1
             lo, hi = max(self.start, lo - 1), min(self.end, hi + 2048)
+            at = text.find(f"\n#{i} = ", lo, hi)  # as OpenCascade writes it: no regex to compile
+            if at >= 0:
+                return at + 1
         m = re.compile(rf"\n#{i}\s*=").search(text, lo, hi)
         if m is None and self.sequential:  # numbered 1..N but not in order after all
             m = re.compile(rf"\n#{i}\s*=").search(text, self.start, self.end)
@@ -275,6 +279,40 @@ def _shape_contexts(index: Part21Index) -> dict[int, int]:
     return out
 
 
+Edit = tuple[int, int, str]  # replace text[start:end] by the string
+
+
+def _apply(text: str, edits: list[Edit]) -> str:
+    """``text`` with non-overlapping edits made (offsets into ``text``), in one join."""
+    out, last = [], 0
+    for start, end, new in sorted(edits, key=lambda e: (e[0], e[1])):
+        out += [text[last:start], new]
+        last = end
+    return "".join(out) + text[last:]
+
+
+def _attribute_edits(text: str, index: Part21Index, rows_by_product: Mapping[str, list]) -> list[Edit]:
+    rows_by_product = {k: v for k, v in rows_by_product.items() if v}
+    if not rows_by_product:
+        return []
+    pds = product_definitions(index)
+    if len(pds) == 1 and len(rows_by_product) == 1:  # a one-product file: its product, whatever its name
+        pds = {next(iter(rows_by_product)): next(iter(pds.values()))}
+    contexts = _shape_contexts(index)
+    lines: list[str] = []
+    n = index.max_id + 1
+    for product, rows in rows_by_product.items():
+        pd_id = pds.get(product)
+        if pd_id is None:
+            raise ExportError(f"the written STEP file has no product {product!r} for its attributes")
+        ctx = contexts.get(pd_id)
+        if ctx is None or not index.body(ctx):
+            raise ExportError(f"no shape representation context for product {product!r} in the written file")
+        lines += _attribute_entities(rows, pd_id, ctx, n)
+        n += 6 * len(rows)
+    return [(index.end, index.end, "\n".join(lines) + "\n")]
+
+
 def append_attributes(text: str, rows_by_product: Mapping[str, list[tuple[str, str, str]]]) -> str:
     """``text`` with the CAx-IF attribute entities of each named product added to its DATA section.
 
@@ -291,26 +329,9 @@ def append_attributes(text: str, rows_by_product: Mapping[str, list[tuple[str, s
     ExportError
         A named product is not in the file, or has no shape representation.
     """
-    rows_by_product = {k: v for k, v in rows_by_product.items() if v}
-    if not rows_by_product:
+    if not any(rows_by_product.values()):
         return text
-    index = Part21Index(text)
-    pds = product_definitions(index)
-    if len(pds) == 1 and len(rows_by_product) == 1:  # a one-product file: its product, whatever its name
-        pds = {next(iter(rows_by_product)): next(iter(pds.values()))}
-    contexts = _shape_contexts(index)
-    lines: list[str] = []
-    n = index.max_id + 1
-    for product, rows in rows_by_product.items():
-        pd_id = pds.get(product)
-        if pd_id is None:
-            raise ExportError(f"the written STEP file has no product {product!r} for its attributes")
-        ctx = contexts.get(pd_id)
-        if ctx is None or not index.body(ctx):
-            raise ExportError(f"no shape representation context for product {product!r} in the written file")
-        lines += _attribute_entities(rows, pd_id, ctx, n)
-        n += 6 * len(rows)
-    return text[: index.end] + "\n".join(lines) + "\n" + text[index.end :]
+    return _apply(text, _attribute_edits(text, Part21Index(text), rows_by_product))
 
 
 _STYLE_ROOT = "MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION("
@@ -327,24 +348,24 @@ def _renumbered(body: str, new: dict[int, int]) -> str:
     return "".join(parts)
 
 
-def _canonical_styles(text: str, index: Part21Index) -> str:
+def _style_edits(text: str, index: Part21Index) -> list[Edit]:
     """The presentation (colour) entities OpenCascade writes last, in an order that depends on the
     file's content only: grouped by presentation representation, sorted by the context and the
     items they style, each group depth first, renumbered over the same ids. Left as it is when the
     tail is not self-contained (nothing after it, nothing outside it referred to from inside)."""
     first = text.find(_STYLE_ROOT, index.start, index.end)
     if first < 0:
-        return text
+        return []
     begin = text.rfind("\n#", index.start, first) + 1
     tail = text[begin : index.end]
     ents = {int(i): b for i, b in _ENTITY.findall(tail)}
     if not ents or len(_ENTITY.sub("", tail).strip()) > 0:
-        return text
+        return []
     t0 = min(ents)
     refs = {i: _refs(b) for i, b in ents.items()}
     outside = any(r >= t0 and r not in ents for v in refs.values() for r in v)
     if outside or set(range(t0, t0 + len(ents))) != set(ents):
-        return text
+        return []
 
     def key(i: int) -> tuple:
         styled = [refs[r] for r in refs[i] if r in ents]
@@ -369,23 +390,22 @@ def _canonical_styles(text: str, index: Part21Index) -> str:
         visit(i)
     new = {old: t0 + k for k, old in enumerate(order)}
     block = "".join(f"#{new[i]} = {_renumbered(ents[i], new)};\n" for i in order)
-    return text[:begin] + block + text[index.end :]
+    return [(begin, index.end, block)]
 
 
-def _canonical_occurrences(text: str, index: Part21Index) -> str:
+def _occurrence_edits(text: str, index: Part21Index) -> list[Edit]:
     """NEXT_ASSEMBLY_USAGE_OCCURRENCE ids numbered 1, 2, ... in file order (OpenCascade takes them
     from a counter that runs on over the process's files)."""
-    out, last, k = [], 0, 0
+    edits, k = [], 0
     head_of = re.compile(r"#\d+\s*=\s*NEXT_ASSEMBLY_USAGE_OCCURRENCE\s*\(\s*'(?:[^']|'')*'")
     for i, _ in index.of_type("NEXT_ASSEMBLY_USAGE_OCCURRENCE"):
         m = head_of.match(text, index._offset(i))
         if m is None:
             continue
         k += 1
-        head = text[m.start() : m.end()]
-        out += [text[last : m.start()], head[: head.index("'")] + f"'{k}'"]
-        last = m.end()
-    return "".join(out) + text[last:] if out else text
+        quote = text.index("'", m.start())
+        edits.append((quote, m.end(), f"'{k}'"))
+    return edits
 
 
 def canonical_order(text: str) -> str:
@@ -397,5 +417,13 @@ def canonical_order(text: str) -> str:
     DATA section are put in an order of their content and the occurrences numbered from 1: the
     same document gives the same DATA section.
     """
-    text = _canonical_styles(text, Part21Index(text))
-    return _canonical_occurrences(text, Part21Index(text))
+    index = Part21Index(text)
+    return _apply(text, _style_edits(text, index) + _occurrence_edits(text, index))
+
+
+def finish(text: str, rows_by_product: Mapping[str, list[tuple[str, str, str]]]) -> str:
+    """:func:`canonical_order` and :func:`append_attributes` in one pass over the text (one
+    index, one join: the assembly of a 1e6-point run is a 22 MB file)."""
+    index = Part21Index(text)
+    edits = _style_edits(text, index) + _occurrence_edits(text, index)
+    return _apply(text, edits + _attribute_edits(text, index, rows_by_product))

@@ -34,14 +34,7 @@ import numpy as np
 
 from ..constants import KIND_COLOURS, SOLID_COLOUR, TOL
 from ..errors import ExportError
-from .part21 import (
-    append_attributes,
-    attribute_rows,
-    canonical_order,
-    escape_non_ascii,
-    step_real,
-    step_string,
-)
+from .part21 import attribute_rows, escape_non_ascii, finish, step_real, step_string
 
 __all__ = [
     "KIND_COLOURS",
@@ -124,6 +117,8 @@ def boundary_names(region_id: str, n_wires: int) -> list[str]:
     >>> boundary_names("R01", 3)
     ['R01_boundary', 'R01_boundary_hole1', 'R01_boundary_hole2']
     """
+    if n_wires < 1:
+        return []
     return [f"{region_id}_boundary"] + [f"{region_id}_boundary_hole{k}" for k in range(1, n_wires)]
 
 
@@ -309,8 +304,7 @@ class _Doc:
                 raise ExportError(f"OpenCascade could not translate {path.name} to STEP")
             if writer.Write(str(tmp)) != IFSelect_RetDone:
                 raise ExportError(f"OpenCascade could not write {tmp}")
-            text = canonical_order(escape_non_ascii(tmp.read_bytes()))
-            tmp.write_bytes(append_attributes(text, self.rows).encode("ascii"))
+            tmp.write_bytes(finish(escape_non_ascii(tmp.read_bytes()), self.rows).encode("ascii"))
             os.replace(tmp, path)
         except OSError as exc:
             raise ExportError(f"cannot write {path}: {exc}") from exc
