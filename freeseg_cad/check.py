@@ -11,7 +11,10 @@ What :func:`check_outdir` verifies, each check a list of problems (an empty list
 - ``tiling``: the region areas sum to the surface area (1e-5 relative) and, sewn at 1e-3 mm, the faces
   leave free edges only on the part's boundary (the manifest's outline rings, or the xy box) and no edge
   in three faces (no gap, no overlap);
-- ``assembly``: assembly.step names every region and colours every kind;
+- ``assembly``: assembly.step names every region as a component carrying its attributes, and colours
+  every kind;
+- ``boundaries``: every region's ``boundaries/Rxx.dxf`` is closed, in mm, on the region's layer and
+  encloses the manifest's ``area_xy_mm2`` (1e-6 relative);
 - ``cam``: every region's ball is gouge-free for its minimum concave radius unless the region reports
   rest areas; the comparison's reductions are what its times give;
 - ``classify`` (with a truth file): the kinds against exact kinds, as the figures ``kinds_all``,
@@ -201,6 +204,31 @@ def _check_tiling(man: Manifest, faces_of: dict, figures: dict) -> list[str]:
     return probs
 
 
+def _check_boundaries(out: Path, man: Manifest) -> list[str]:
+    """Each region's DXF: on its own layer, in mm, closed, enclosing the manifest's ``area_xy_mm2``."""
+    import shapely
+
+    from .dxf import read_region_dxf
+
+    probs = []
+    for r in man.regions:
+        rel = r.extra.get("boundary_dxf")
+        if rel is None:
+            continue
+        path = out / rel
+        if not path.is_file():
+            probs.append(f"{r.id}: {rel} is missing")
+            continue
+        d = read_region_dxf(path)
+        if d.layer != r.id or d.units != 4 or not d.closed:
+            probs.append(f"{r.id}: {rel} has layer {d.layer!r}, units {d.units}, closed {d.closed}")
+        area = float(shapely.Polygon(d.outer, list(d.holes)).area)
+        want = r.extra.get("area_xy_mm2")
+        if want is not None and abs(area - want) > 1e-6 * max(abs(want), 1.0):
+            probs.append(f"{r.id}: {rel} encloses {area:.6f} mm², the manifest says {want:.6f}")
+    return probs
+
+
 def _check_assembly(out: Path, man: Manifest) -> list[str]:
     from .occ.step import read_step_metadata
 
@@ -212,6 +240,14 @@ def _check_assembly(out: Path, man: Manifest) -> list[str]:
     missing = [r.id for r in man.regions if r.id not in meta.names]
     if missing:
         probs.append(f"assembly.step lacks the names {missing[:5]}")
+    for r in man.regions:
+        got = meta.attributes_by_name.get(r.id)
+        if got is None:
+            probs.append(f"assembly.step: component {r.id} carries no attributes")
+            continue
+        bad = [k for k, v in r.step_attributes().items() if k not in got or not _same(got[k], v)]
+        if bad:
+            probs.append(f"assembly.step: component {r.id} differs from the manifest in {bad[:4]}")
     kinds = {r.kind for r in man.regions}
     if meta.n_coloured_labels < len(kinds):
         probs.append(f"assembly.step has {meta.n_coloured_labels} coloured labels for {len(kinds)} kinds")
@@ -317,6 +353,7 @@ def check_outdir(
         problems["regions"] = _check_regions(out, man, faces_of)
         problems["tiling"] = _check_tiling(man, faces_of, figures)
         problems["assembly"] = _check_assembly(out, man)
+    problems["boundaries"] = _check_boundaries(out, man)
     problems["cam"] = _check_cam(man)
     if truth is not None:
         # near-planar: under the design card's 500 mm radius, or under the run's own (scale-aware) tolerance

@@ -98,10 +98,16 @@ def _region_records(res) -> tuple:
     seg, plan = res.segmentation, res.cam
     if seg is None:
         return ()
+    import shapely
+
     cells = seg.cells  # (outer ring, holes) per region, computed once
     out = []
     for r, (outer, holes) in zip(seg.regions, cells, strict=True):
         rp = plan.region(r.id) if plan is not None else None
+        extra = {
+            "area_xy_mm2": float(shapely.Polygon(outer, holes).area),
+            "boundary_dxf": f"boundaries/{r.id}.dxf",
+        }
         out.append(
             RegionRecord(
                 id=r.id,
@@ -114,6 +120,7 @@ def _region_records(res) -> tuple:
                 outline_uv=[np.round(np.asarray(ring, float), 6).tolist() for ring in (outer, *holes)],
                 cam=None if rp is None else dict(rp.cam),
                 toolpath=None if rp is None or rp.toolpath is None else dict(rp.toolpath),
+                extra=extra,
             )
         )
     return tuple(out)
@@ -250,9 +257,21 @@ def _step_files(res, man: Manifest, *, solid: bool, executor) -> dict[str, str]:
     texts: dict[str, str] = {}
     for part in gather(futures, "the STEP translation of the region faces"):
         texts.update(part)
+    attrs = {r.id: r.step_attributes() for r in man.regions}
     for r in man.regions:
-        texts[r.step] = add_attributes(texts[r.step], r.step_attributes())
+        texts[r.step] = add_attributes(texts[r.step], {r.id: attrs[r.id]})
+    texts["assembly.step"] = add_attributes(texts["assembly.step"], attrs)
     return texts
+
+
+def _write_dxf(tmp: Path, seg) -> None:
+    """``boundaries/Rxx.dxf``: each region's xy outline and holes (ezdxf, mm)."""
+    from .constants import KIND_COLOURS
+    from .dxf import write_region_dxf
+
+    (tmp / "boundaries").mkdir()
+    for r, (outer, holes) in zip(seg.regions, seg.cells, strict=True):
+        write_region_dxf(tmp / "boundaries" / f"{r.id}.dxf", r.id, outer, holes, rgb=KIND_COLOURS[r.kind])
 
 
 def write_outdir(
@@ -297,7 +316,9 @@ def write_outdir(
             (tmp / "regions").mkdir()
             for name, text in texts.items():
                 (tmp / name).write_text(text, encoding="ascii")
-            progress(f"wrote {len(seg.regions)} region STEP files and assembly.step")
+            progress(f"wrote {len(seg.regions)} region STEP files, assembly.step and boundaries.step")
+            _write_dxf(tmp, seg)
+            progress(f"wrote boundaries/*.dxf ({len(seg.regions)} containment boundaries)")
             if res.cam is not None and res.cam.comparison is not None:
                 (tmp / "toolpaths").mkdir()
                 res.cam.write_gcode(tmp / "toolpaths")

@@ -109,12 +109,12 @@ class RegionRecord:
         return f"toolpaths/{self.id}.nc" if self.toolpath is not None else None
 
     def step_attributes(self) -> dict:
-        """The CAx-IF user-defined attributes of the region's STEP product: id, kind, every cam key."""
-        attrs = {"region_id": self.id, "kind": self.kind}
-        for k, v in (self.cam or {}).items():
-            if isinstance(v, (str, int, float)) and not isinstance(v, bool):
-                attrs[k] = v
-        return attrs
+        """The CAx-IF user-defined attributes of the region's STEP products (its region file and its
+        assembly component): id, kind and every cam key with a value (integers as integers; nulls
+        and lists stay in the manifest only; :func:`freeseg_cad.occ.step.region_attributes`)."""
+        from .occ.step import region_attributes
+
+        return region_attributes(self.id, self.kind, self.cam)
 
     def to_json(self) -> dict:
         d = {

@@ -41,7 +41,8 @@ def step_texts(
     names, colours : sequences of str and (3,) float
         Per region: its id (``"R01"``) and sRGB colour in 0..1.
     regions, assembly : bool
-        Which texts to make: ``regions/<id>.step`` per region, ``assembly.step``.
+        Which texts to make: ``regions/<id>.step`` per region; ``assembly.step`` and
+        ``boundaries.step`` (each region's boundary wires, for containment).
     solid_colour : (3,) float, optional
         Put the workpiece block (its top split into the region faces) into the assembly, in this colour.
     rings : sequence of (k, 2) float, optional
@@ -82,7 +83,7 @@ def _step_texts(
     surface, partition, names, colours, *, regions, assembly, solid_colour, rings, faces
 ) -> dict[str, str]:
     from ..constants import SOLID_COLOUR
-    from .step import write_assembly_step, write_region_step
+    from .step import write_assembly_step, write_boundaries_step, write_region_step
     from .trim import build_trimmed_faces
 
     if faces is None:
@@ -110,9 +111,11 @@ def _step_texts(
                     block_solid(surface, list(shapes), rings=rings),
                     solid_colour or SOLID_COLOUR,
                 )
+            parts = list(zip(names, shapes, colours, strict=True))
             path = folder / "assembly.step"
-            write_assembly_step(
-                path, list(zip(names, shapes, colours, strict=True)), solid=block, name="freeseg"
-            )
+            write_assembly_step(path, parts, solid=block, name="freeseg")
             out["assembly.step"] = path.read_text(encoding="ascii")
+            path = folder / "boundaries.step"
+            write_boundaries_step(path, [(n, f, c, {"region_id": n}) for n, f, c in parts])
+            out["boundaries.step"] = path.read_text(encoding="ascii")
     return out

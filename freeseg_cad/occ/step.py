@@ -144,15 +144,18 @@ class AssemblyPart(NamedTuple):
     attributes: Mapping[str, str | int | float] = {}
 
 
-def add_attributes(text: str, attributes: Mapping[str, str | float | int]) -> str:
-    """A one-product Part 21 text with user-defined attributes on its product (CAx-IF practice).
+def add_attributes(text: str, attributes_by_product: Mapping[str, Mapping[str, str | float | int]]) -> str:
+    """A Part 21 text with user-defined attributes on its named products (CAx-IF practice).
 
-    The same entities :func:`write_region_step` writes for its ``attributes``: a text operation,
-    no OpenCascade, so a file translated elsewhere (a worker) gets its attributes where they are
-    known. Raises as :func:`write_region_step` for bad attributes.
+    The same entities :func:`write_region_step` and :func:`write_assembly_step` write for their
+    attributes: a text operation, no OpenCascade, so a file translated elsewhere (a worker) gets
+    its attributes where they are known. ``attributes_by_product`` maps a product name (``"R01"``)
+    to its attributes (:func:`region_attributes`). Raises as :func:`write_region_step` for bad
+    attributes, :class:`ExportError` for a product the file does not have.
     """
-    rows = _check_attributes(attributes)
-    return _append_attributes(text, rows) if rows else text
+    from .part21 import append_attributes
+
+    return append_attributes(text, {k: attribute_rows(v) for k, v in attributes_by_product.items()})
 
 
 # ------------------------------------------------------------------------------------------------
