@@ -187,7 +187,7 @@ def manifest_of(res) -> Manifest:
         comparison=None if plan is None or plan.comparison is None else dict(plan.comparison),
         warnings=tuple(res.notices),
         options=jsonable(res.options),
-        timings_s=dict(res.timings_s),
+        timings_s={k: round(float(v), 4) for k, v in res.timings_s.items()},
     )
 
 
