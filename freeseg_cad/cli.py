@@ -141,8 +141,10 @@ def _cmd_workpiece(a) -> int:
         raise InputError(f"{out}: is a folder; give a file name for the cloud")
     _write_cloud(out, pts, _workpiece_header(a))
     if a.truth:
+        from .curvature import classify
+
         c = wp.curvature(pts[:, 0], pts[:, 1])
-        cls = np.where(c.K < 0, 2, np.where(c.H > 0, 1, 0))
+        cls = classify(c, planar_k=0.0)  # the exact kinds: signs only, no planar tolerance
         tmp = Path(a.truth).with_name(Path(a.truth).name + ".tmp.npz")
         np.savez_compressed(tmp, x=pts[:, 0], y=pts[:, 1], K=c.K, H=c.H, k1=c.k1, k2=c.k2, cls=cls)
         os.replace(tmp, a.truth)
