@@ -84,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="data (default): the regions tile the measured part's outline, found from the samples "
                         "(round parts, holes); box: the samples' bounding rectangle")
     s.add_argument("--no-toolpaths", action="store_true", help="skip tool paths and the comparison")
+    s.add_argument("--no-verify", action="store_true",
+                   help="skip the simulation of the written G-code (freeseg verify OUTDIR does it later)")
     s.add_argument("--solid", action="store_true", help="put the workpiece block into assembly.step")
     s.add_argument("--smoothing", type=_nonneg("--smoothing"), default=None,
                    help="fixed relative smoothing of the fit (default: chosen by GCV)")
@@ -221,11 +223,18 @@ def _cmd_segment(a) -> int:
                           smoothing=a.smoothing, seed=a.seed, progress=prog, executor=ex, solid=a.solid,
                           outline=a.outline)
             res.export(a.output, force=a.force, solid=a.solid, report=not a.no_report, progress=prog,
-                       executor=ex)
+                       executor=ex, verify=not a.no_verify)
     finally:
         prog.close()
-    for notice in res.notices:
+    from .manifest import read_manifest
+
+    man = read_manifest(a.output)  # what was written: the stages' warnings and the simulation's
+    for notice in man.warnings:
         print(notice.line(), file=sys.stderr)
+    if man.verification and not a.quiet:
+        v = man.verification
+        print(f"freeseg: simulation of the written G-code: {'PASS' if v.get('passed') else 'FAIL'} "
+              "(freeseg verify OUTDIR for the figures)", file=sys.stderr)
     if not a.quiet:
         c = res.cam.comparison if res.cam is not None else None
         msg = f"freeseg: {len(res.regions)} regions written to {a.output}"

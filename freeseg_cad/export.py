@@ -264,6 +264,27 @@ def _step_files(res, man: Manifest, *, solid: bool, executor) -> dict[str, str]:
     return texts
 
 
+def _verified(tmp: Path, man: Manifest, res, executor):
+    """The simulation of the programs written into ``tmp`` (:mod:`freeseg_cad.verify`): the manifest
+    with its ``verification`` and warnings, and the :class:`~freeseg_cad.verify.Verification`."""
+    import dataclasses
+
+    from .verify import outdir_inputs, verify_programs
+
+    ver = verify_programs(
+        **outdir_inputs(tmp, manifest=man.to_json(), surface=res.surface), executor=executor
+    )
+    return dataclasses.replace(
+        man, verification=ver.to_json(), warnings=man.warnings + tuple(ver.warnings())
+    ), ver
+
+
+def _residual_map(ver):
+    from .verify import render_residual
+
+    return lambda path: render_residual(ver, path)
+
+
 def _write_dxf(tmp: Path, seg) -> None:
     """``boundaries/Rxx.dxf``: each region's xy outline and holes (ezdxf, mm)."""
     from .constants import KIND_COLOURS
@@ -283,6 +304,7 @@ def write_outdir(
     report: bool = True,
     progress=None,
     executor=None,
+    verify: bool = True,
 ) -> Path:
     """Write the complete OUTDIR for a result, atomically.
 
@@ -297,7 +319,12 @@ def write_outdir(
     report : bool
         Write report.html and plots/ (needs matplotlib).
     executor : concurrent.futures.Executor, optional
-        Where the STEP translation runs (default: here); the files are the same either way.
+        Where the STEP translation and the simulation run (default: here); the files are the same
+        either way.
+    verify : bool
+        With tool paths: simulate the written G-code (:func:`freeseg_cad.verify.verify_programs`)
+        and put the result into the manifest (``verification``, its warnings), the sheet and the
+        report (the residual-material map).
 
     Returns
     -------
@@ -310,6 +337,7 @@ def write_outdir(
     out = Path(outdir)
     man = manifest_of(res)
     seg = res.segmentation
+    ver = None
     with atomic_outdir(out, force=force) as tmp:
         if seg is not None and seg.regions:
             texts = _step_files(res, man, solid=solid, executor=executor)
@@ -323,6 +351,9 @@ def write_outdir(
                 (tmp / "toolpaths").mkdir()
                 res.cam.write_gcode(tmp / "toolpaths")
                 progress("wrote toolpaths/*.nc")
+                if verify:
+                    man, ver = _verified(tmp, man, res, executor)
+                    progress(ver.summary())
         write_points_csv(tmp / "points.csv", points_table(res))
         res.surface.save(tmp / "surface.npz")
         progress("wrote points.csv and surface.npz")
@@ -335,6 +366,7 @@ def write_outdir(
             except ImportError:  # no matplotlib
                 pass
             else:
-                write_report(tmp, man, res)
+                residual = None if ver is None else _residual_map(ver)
+                write_report(tmp, man, res, residual=residual)
                 progress("wrote report.html and plots/")
     return out

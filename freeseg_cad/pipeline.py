@@ -141,12 +141,20 @@ class SegmentationResult:
         report: bool = True,
         progress=None,
         executor=None,
+        verify: bool = True,
     ) -> Path:
         """Write the OUTDIR of docs/format.md (atomically; see :func:`freeseg_cad.export.write_outdir`)."""
         from .export import write_outdir
 
         return write_outdir(
-            self, outdir, force=force, solid=solid, report=report, progress=progress, executor=executor
+            self,
+            outdir,
+            force=force,
+            solid=solid,
+            report=report,
+            progress=progress,
+            executor=executor,
+            verify=verify,
         )
 
 
