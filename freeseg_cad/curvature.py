@@ -14,7 +14,8 @@ import numpy as np
 from .constants import KIND_CODES, TOL, Tolerances
 from .surface import BSplineSurface
 
-__all__ = ["Curvature", "curvature_from_derivatives", "surface_curvature", "classify", "planar_curvature"]
+__all__ = ["Curvature", "curvature_from_derivatives", "graph_curvature", "surface_curvature",
+           "sample_curvature", "classify", "planar_curvature"]
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,8 @@ def curvature_from_derivatives(d: dict) -> Curvature:
         Arrays flattened to (n,).
     """
     # component-wise on (n,) arrays: ~3x faster than cross/einsum on (n, 3) at 1e6 points
-    su, sv, suu, suv, svv = (np.asarray(d[k], float).reshape(-1, 3).T for k in ("Su", "Sv", "Suu", "Suv", "Svv"))
+    names = ("Su", "Sv", "Suu", "Suv", "Svv")
+    su, sv, suu, suv, svv = (np.asarray(d[k], float).reshape(-1, 3).T for k in names)
     nx = su[1] * sv[2] - su[2] * sv[1]
     ny = su[2] * sv[0] - su[0] * sv[2]
     nz = su[0] * sv[1] - su[1] * sv[0]
@@ -80,6 +82,25 @@ def curvature_from_derivatives(d: dict) -> Curvature:
     H = (E * N + G * L - 2 * F * M) / (2 * det)
     root = np.sqrt(np.maximum(H * H - K, 0.0))
     return Curvature(K, H, H + root, H - root)
+
+
+def graph_curvature(fx, fy, fxx, fxy, fyy) -> Curvature:
+    """Curvatures of a graph ``z = f(x, y)`` from its partial derivatives (n,) each (1/mm for the
+    second ones): the same values as :func:`curvature_from_derivatives` of ``(x, y, f(x, y))``,
+    without building the (n, 3) vectors."""
+    fx, fy, fxx, fxy, fyy = (np.asarray(a, float).ravel() for a in (fx, fy, fxx, fxy, fyy))
+    w2 = 1.0 + fx * fx + fy * fy
+    K = (fxx * fyy - fxy * fxy) / (w2 * w2)
+    H = ((1.0 + fy * fy) * fxx - 2.0 * fx * fy * fxy + (1.0 + fx * fx) * fyy) / (2.0 * w2 * np.sqrt(w2))
+    root = np.sqrt(np.maximum(H * H - K, 0.0))
+    return Curvature(K, H, H + root, H - root)
+
+
+def sample_curvature(fit) -> Curvature:
+    """Curvatures of a fit's surface at its own samples (the points' (u, v)), by the fastest exact route
+    (:meth:`freeseg_cad.fit.FitResult.sample_derivatives`: separable on a grid, on the fit's uniform
+    knots for scattered points)."""
+    return graph_curvature(**fit.sample_derivatives())
 
 
 def surface_curvature(surf: BSplineSurface, u: np.ndarray, v: np.ndarray) -> Curvature:
@@ -114,6 +135,7 @@ def classify(c: Curvature, *, planar_k: float, tol: Tolerances = TOL) -> np.ndar
     saddle = (c.k1 > 0) & (c.k2 < 0) & (small >= tol.umbilic_factor * planar_k)
     concave = ~saddle & (c.H > 0)
     planar = big < planar_k
-    kind = np.where(saddle, KIND_CODES["saddle"], np.where(concave, KIND_CODES["concave"], KIND_CODES["convex"]))
+    kind = np.where(saddle, KIND_CODES["saddle"],
+                    np.where(concave, KIND_CODES["concave"], KIND_CODES["convex"]))
     kind[planar] = KIND_CODES["convex"]
     return kind.astype(np.int8)

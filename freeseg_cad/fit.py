@@ -11,9 +11,12 @@ unpenalised):
   smoothing is chosen from the data (noise-aware: it never interpolates noise). Missing nodes
   (holes) and outliers are filled by the current fit and refitted (EM), which converges to the
   penalised fit of the points that are there.
-* **scattered** (and jittered grids): a sparse design matrix (row-wise Kronecker product of the
-  axis bases), normal equations with the same penalty, λ by GCV with a stochastic (Hutchinson)
-  trace, solved by sparse LU.
+* **scattered** (and jittered grids, grids with holes or misfires): the same penalty, the points
+  entering only through the exact normal equations on the knot grid (49 + 16 moments per knot cell,
+  one pass over the points), solved by preconditioned conjugate gradients whose preconditioner is
+  the grid solver's system for samples of uniform density; λ by GCV with the residuals of those
+  solves and the uniform-density model's trace. Coefficients no sample reaches (outside a round
+  part, in a hole) are left out and continued afterwards (:mod:`fit_scattered`, :mod:`fit_normal`).
 
 Both then adapt the smoothing locally (:mod:`fit_grid`, :mod:`fit_scattered`): fits at
 a tenth of the GCV smoothing up to 10^4 times it, and at each place the heaviest one whose second
@@ -22,7 +25,8 @@ derivatives stay within the confidence intervals of all lighter ones (Lepski's m
 (the sign of K there hangs on curvatures of 1e-4 /mm), sharp features light smoothing.
 
 Both report max and RMS deviation at the points and *between* them (cell centres of the grid or
-midpoints of nearest-neighbour pairs), where an oscillating fit shows; such a fit is refused.
+midpoints of pairs of samples sharing a knot cell), where an oscillating fit shows; such a fit is
+refused.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import numpy as np
 from .errors import FitError, InputError
 from .fit_grid import fit_grid
 from .fit_scattered import fit_scattered
+from .fit_spline import UniformSpline
 from .surface import BSplineSurface
 
 __all__ = ["FitOptions", "FitResult", "fit_surface", "detect_grid", "GridLayout"]
@@ -114,6 +119,9 @@ class FitResult:
         The relative penalty weights used (u, v).
     grid : GridLayout or None
         The regular grid the points lie on (holes allowed), or None for a scattered cloud.
+    spline : UniformSpline or None
+        The same surface on its uniform, unclamped knots (what the solvers fit): evaluates at many
+        points faster than the clamped form (:meth:`sample_derivatives`).
     """
 
     surface: BSplineSurface
@@ -127,6 +135,24 @@ class FitResult:
     smoothing: tuple[float, float]
     extra: dict = field(default_factory=dict)
     grid: GridLayout | None = None
+    spline: UniformSpline | None = None
+
+    def sample_derivatives(self) -> dict:
+        """``fx, fy`` and ``fxx, fxy, fyy`` (1/mm) of the surface at every point's (u, v), (n,) each:
+        separable on a complete grid, from :attr:`spline` otherwise."""
+        u, v = self.uv[:, 0], self.uv[:, 1]
+        names = {(1, 0): "fx", (0, 1): "fy", (2, 0): "fxx", (1, 1): "fxy", (0, 2): "fyy"}
+        g = self.grid
+        if g is not None and len(g.x) * len(g.y) <= 1.5 * len(g.ix):  # (nearly) full: on the grid, gathered
+            d = self.surface.grid_derivatives(g.x, g.y, 2)
+            keys = {"fx": "Su", "fy": "Sv", "fxx": "Suu", "fxy": "Suv", "fyy": "Svv"}
+            return {k: d[s][g.ix, g.iy, 2] for k, s in keys.items()}
+        if self.spline is not None:
+            d = self.spline.derivatives(u, v, which=tuple(names))
+            return {names[w]: d[w] for w in names}
+        d = self.surface.derivatives(u, v, 2)
+        return {"fx": d["Su"][:, 2], "fy": d["Sv"][:, 2], "fxx": d["Suu"][:, 2], "fxy": d["Suv"][:, 2],
+                "fyy": d["Svv"][:, 2]}
 
     def report(self) -> dict:
         """The manifest's ``fit`` object."""
@@ -212,7 +238,7 @@ def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progre
             done = fit_scattered(pts, opts, progress, grid=grid, layout=layout)
         if done is None:
             done = fit_scattered(pts, opts, progress)
-        surf, z_fit, outliers, between, layout, mus, extra = done
+        surf, z_fit, outliers, between = done.surface, done.z_fit, done.outliers, done.between_mm
     except np.linalg.LinAlgError as exc:
         raise FitError(
             f"the surface fit failed numerically ({exc}); the cloud may be too sparse or uneven"
@@ -242,10 +268,11 @@ def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progre
         max_deviation_mm=max_dev,
         rms_deviation_mm=rms,
         max_between_mm=between,
-        layout=layout,
+        layout=done.layout,
         outliers=np.asarray(outliers, dtype=np.int64),
-        smoothing=(float(mus[0]), float(mus[1])),
-        extra=extra,
+        smoothing=(float(done.smoothing[0]), float(done.smoothing[1])),
+        extra=done.extra,
         grid=grid,
+        spline=done.spline,
     )
 

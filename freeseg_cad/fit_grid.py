@@ -12,6 +12,9 @@ from .fit_spline import (
     EM_RELAX,
     SCREEN_SMOOTHING,
     AxisSmoother,
+    KnotGrid,
+    Solved,
+    UniformSpline,
     adapt_report,
     blend,
     clamped_surface,
@@ -56,7 +59,7 @@ def fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None)
     nx, ny = grid.shape
     ku = knots_for(grid.x[0], grid.x[-1], spans_for(nx, opts))
     kv = knots_for(grid.y[0], grid.y[-1], spans_for(ny, opts))
-    ax, ay = AxisSmoother(grid.x, ku), AxisSmoother(grid.y, kv)
+    ax, ay = AxisSmoother.at(grid.x, ku), AxisSmoother.at(grid.y, kv)
     Z = np.full((nx, ny), np.nan)
     Z[grid.ix, grid.iy] = pts[:, 2]
     have = np.isfinite(Z)
@@ -131,7 +134,10 @@ def fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None)
     ok = np.isfinite(corners).all(axis=0)
     between = np.abs(Fc - corners.mean(axis=0))[ok]
     layout = "grid" if have.all() else "grid_with_holes"
-    return surf, z_fit, outliers, float(between.max()) if between.size else 0.0, layout, (mu_x, mu_y), extra
+    kg = KnotGrid((grid.x[0], grid.y[0]), (grid.x[-1], grid.y[-1]), (len(ku) - 7, len(kv) - 7))
+    spline = UniformSpline(kg, C)
+    return Solved(surf, spline, z_fit, outliers, float(between.max()) if between.size else 0.0, layout,
+                  (mu_x, mu_y), extra)
 
 
 def _isolated_spikes(r: np.ndarray, thr: float) -> np.ndarray:

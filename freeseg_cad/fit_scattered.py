@@ -1,24 +1,48 @@
-"""The scattered solver of :mod:`freeseg_cad.fit`."""
+"""The scattered solver of :mod:`freeseg_cad.fit`: the P-spline of the grid solver for points anywhere.
+
+The points enter through the exact normal equations on the knot grid (:mod:`freeseg_cad.fit_normal`):
+49 + 16 moments per knot cell, one pass over the points. Everything after that costs as much for 1e6
+points as for 1e4: the penalised systems are solved by preconditioned conjugate gradients (a few tens
+of iterations, several smoothings at once), GCV takes its residuals from those solves and its trace
+from the uniform-density model (exact for it, within a few per cent of a stochastic estimate on the
+patterns of the tests), and the standard deviations of the locally adapted smoothing come from that
+model too, scaled by the local sample density.
+
+Knots: one span per ~1.5 sample spacings where the part is measured (the measured area, not the box,
+sets the spacing), coarser across a line scan whose lines are farther apart than that, so that every
+knot cell inside the part holds samples.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .fit_normal import (
+    NormalEquations,
+    PenalisedSolver,
+    RestrictedPenalty,
+    normal_equations,
+    reference_gram,
+    supported,
+)
 from .fit_spline import (
     ADAPT_EVAL_MAX,
     ADAPT_FACTORS,
-    ADAPT_NOISE_SAMPLES,
     SCATTER_SPACING,
     SCREEN_SMOOTHING,
+    AxisSmoother,
+    KnotGrid,
+    Solved,
+    UniformSpline,
     adapt_report,
     blend,
     clamped_surface,
     coef_centres,
-    diff_penalty,
+    evaluate,
     ici_choice,
-    knots_for,
     spans_for,
 )
 from .surface import basis_matrix
@@ -26,9 +50,209 @@ from .surface import basis_matrix
 if TYPE_CHECKING:
     from .fit import FitOptions, GridLayout
 
+GCV_LOG_RANGE = (-3.0, 6.0)  # decades of the relative smoothing scanned by GCV
+SCAN_TOL = 1e-6  # relative residual of the GCV scan's solves (the RSS error is of its square)
+FIT_TOL = 1e-10  # relative residual of the fits kept
+MIN_SPAN_POINTS = 0.5  # a knot cell holds on average at least this many points ...
+KNOT_GROWTH = 1.25  # ... else the spans across the empty rows grow by this factor, and again
+
+
+# -- knots ---------------------------------------------------------------------------------------
+def _measured_cells(counts: np.ndarray) -> np.ndarray:
+    """The knot cells inside the measured part: the occupied cells with the gaps between samples
+    closed (a morphological closing whose erosion does not eat into the box's border)."""
+    from scipy.ndimage import binary_dilation, binary_erosion
+
+    occ = counts > 0
+    box = np.ones((3, 3), bool)
+    return binary_erosion(binary_dilation(occ, box), box, border_value=1) | occ
+
+
+def choose_knots(x: np.ndarray, y: np.ndarray, opts: FitOptions) -> KnotGrid:
+    """Knot spans for scattered points (n,) mm: spans of ``SCATTER_SPACING`` sample spacings over
+    the measured area, per axis coarser where rows (or columns) of knot cells inside the part hold no
+    sample: a line scan's lines farther apart than the spacing along them.
+
+    The sample spacing is ``sqrt(area / n)`` with the measured area (occupied cells, gaps closed) at
+    the current spans, iterated: a round part in its square box has 21 % fewer points per box area
+    than per part area.
+    """
+    lo, hi = (float(x.min()), float(y.min())), (float(x.max()), float(y.max()))
+    ext = np.maximum(np.subtract(hi, lo), 1e-12)
+    n = len(x)
+
+    def grid_for(h):
+        spans = (spans_for(int(round(e / hk)) + 1, opts) for e, hk in zip(ext, h, strict=True))
+        return KnotGrid(lo, hi, tuple(spans))
+
+    h = np.full(2, SCATTER_SPACING * np.sqrt(ext[0] * ext[1] / n))
+    for _ in range(3):  # the measured area at the current spacing
+        g = grid_for(h)
+        inside = _measured_cells(g.counts(x, y))
+        area = inside.sum() * g.h[0] * g.h[1]
+        h = np.full(2, SCATTER_SPACING * np.sqrt(area / n))
+    for _ in range(12):  # rows of empty cells inside the part: the spans across them grow
+        g = grid_for(h)
+        counts = g.counts(x, y)
+        inside = _measured_cells(counts)
+        empty = inside & (counts == 0)
+        if empty.sum() <= _poisson_empty(counts[inside]) * inside.sum() * 2 + 1:
+            break
+        along_x = (empty[1:, :] & empty[:-1, :]).sum()  # empty neighbours along x: an empty row
+        along_y = (empty[:, 1:] & empty[:, :-1]).sum()
+        if along_x > 2 * along_y:
+            h[1] *= KNOT_GROWTH
+        elif along_y > 2 * along_x:
+            h[0] *= KNOT_GROWTH
+        else:
+            h *= KNOT_GROWTH**0.5
+    return grid_for(h)
+
+
+def _poisson_empty(counts: np.ndarray) -> float:
+    """The fraction of cells uniform random sampling leaves empty at these cells' mean count."""
+    return float(np.exp(-max(float(np.mean(counts)), MIN_SPAN_POINTS))) if counts.size else 0.0
+
+
+# -- the model -----------------------------------------------------------------------------------
+@dataclass
+class _Model:
+    """The normal equations of the points used, the penalty, the solver and the uniform-density
+    model (axis smoothers) that gives GCV's trace and the standard deviations."""
+
+    eqs: NormalEquations
+    ax: AxisSmoother
+    ay: AxisSmoother
+    solver: PenalisedSolver
+    inside: np.ndarray  # (sx, sy) bool: knot cells of the measured part
+    density: np.ndarray  # (m0, m1): sample density near each coefficient relative to the mean
+
+    @classmethod
+    def build(cls, grid: KnotGrid, x, y, z) -> _Model:
+        from scipy.ndimage import gaussian_filter
+
+        eqs = normal_equations(grid, x, y, z)
+        inside = _measured_cells(eqs.counts)
+        cell = grid.h[0] * grid.h[1]
+        rho = len(x) / max(inside.sum() * cell, cell)  # points per mm² where the part is measured
+        gx, gy = reference_gram(grid, 0, np.sqrt(rho)), reference_gram(grid, 1, np.sqrt(rho))
+        ax, ay = AxisSmoother(gx), AxisSmoother(gy)
+        solver = PenalisedSolver(eqs, RestrictedPenalty(gx, gy, supported(inside)), (ax.scale, ay.scale))
+        dens = np.pad(eqs.counts / (rho * cell), ((2, 1), (2, 1)), mode="edge")
+        dens = gaussian_filter(dens, 1.5, mode="nearest")  # about a basis function's support
+        return cls(eqs, ax, ay, solver, inside, dens)
+
+    def solve(self, mus, *, x0=None, tol: float | None = None) -> np.ndarray:
+        R = np.broadcast_to(self.eqs.rhs, (len(mus),) + self.eqs.rhs.shape)
+        tol = FIT_TOL if tol is None else tol
+        return self.solver.solve(list(mus), np.ascontiguousarray(R), x0=x0, tol=tol)
+
+    def rss(self, C: np.ndarray) -> np.ndarray:
+        """``|z - B c|²`` (k,) of coefficient arrays (k, m0, m1) from the normal equations."""
+        k = C.shape[0]
+        flat = C.reshape(k, -1)
+        GC = (self.solver.gram @ flat.T).T
+        rss = self.eqs.zz - 2 * flat @ self.eqs.rhs.ravel() + np.einsum("ki,ki->k", flat, GC)
+        return np.maximum(rss, 0.0)
+
+    def trace(self, mu: tuple[float, float]) -> float:
+        """Effective degrees of freedom at ``mu``: those of the uniform-density model over the measured
+        fraction of the box."""
+        return float(self.inside.mean() * self.ax.shrink(mu[0]).sum() * self.ay.shrink(mu[1]).sum())
+
+
+def _gcv(model: _Model) -> tuple[float, dict]:
+    """The relative smoothing minimising GCV ``n RSS / (n - tr)²`` over decades of μ, heaviest first
+    (their solves converge fastest) and lighter ones, warm-started, only until GCV has risen for two
+    decades past its minimum; then a parabola through the best three in log μ."""
+    n = model.eqs.n
+    hi, lo = GCV_LOG_RANGE[1], GCV_LOG_RANGE[0]
+    batches = [np.arange(hi, 1.5, -1.0), np.array([1.0, 0.0]), np.array([-1.0, -2.0])]
+    batches += [np.arange(-3.0, lo - 0.5, -1.0)] if lo <= -3.0 else []
+    logs, gcv, sols = [], [], []
+    for batch in batches:
+        mus = [(10.0**v, 10.0**v) for v in batch]
+        x0 = None if not sols else np.broadcast_to(sols[-1], (len(batch),) + sols[-1].shape)
+        Cs = model.solve(mus, x0=x0, tol=SCAN_TOL)
+        rss = model.rss(Cs)
+        for v, C, r, mu in zip(batch, Cs, rss, mus, strict=True):
+            logs.append(float(v))
+            gcv.append(n * r / max(n - model.trace(mu), 1.0) ** 2)
+            sols.append(C)
+        k = int(np.argmin(gcv))
+        if len(logs) - 1 - k >= 2:
+            break
+    logs_a, gcv_a = np.array(logs), np.array(gcv)
+    k = int(np.argmin(gcv_a))
+    best = logs_a[k]
+    if 0 < k < len(logs_a) - 1:
+        a, b, c = np.log(np.maximum(gcv_a[k - 1 : k + 2], 1e-300))  # logs descend by one decade
+        den = a - 2 * b + c
+        if den > 0:
+            best = logs_a[k] - 0.5 * (a - c) / den
+    order = np.argsort(logs_a)
+    scan = {"log_mu": logs_a[order], "gcv": gcv_a[order], "solutions": np.stack(sols)[order]}
+    return float(10.0**best), scan
+
+
+def _sd_model(model: _Model, mus: list, Ex: list, Ey: list, sigma: float, step: int) -> np.ndarray:
+    """Standard deviations (k, 3, ex, ey) of fxx, fxy, fyy at the evaluation points for each μ:
+    exact for the uniform-density model (separable, as on a grid), times ``1 / sqrt(local density)``."""
+    dens = model.density[::step, ::step][: Ex[0].shape[0], : Ey[0].shape[0]]
+    scale = sigma / np.sqrt(np.maximum(dens, 1e-6))
+    EX = [(E @ model.ax.T) ** 2 for E in Ex]
+    EY = [(E @ model.ay.T) ** 2 for E in Ey]
+    out = np.empty((len(mus), 3, EX[0].shape[0], EY[0].shape[0]))
+    for k, (mx, my) in enumerate(mus):
+        sx2, sy2 = model.ax.shrink(mx) ** 2, model.ay.shrink(my) ** 2
+        for c, (a, b) in enumerate(((2, 0), (1, 1), (0, 2))):
+            out[k, c] = scale * np.sqrt(np.outer(EX[a] @ sx2, EY[b] @ sy2))
+    return out
+
+
+def _adapt(model: _Model, mu: float, x0: np.ndarray | None):
+    """Locally adapted coefficients (:func:`~freeseg_cad.fit_spline.ici_choice` over the candidate
+    smoothings): the candidates in one batch of solves, their second derivatives at every
+    ``step``-th coefficient centre, the noise from the GCV candidate's residuals; where no sample is
+    near (outside the part) every candidate passes."""
+    grid = model.eqs.grid
+    m0, m1 = grid.shape
+    step = max(1, -(-max(m0, m1) // ADAPT_EVAL_MAX))
+    ku, kv = grid.knots(0), grid.knots(1)
+    Ex = [basis_matrix(ku, 3, coef_centres(ku, m0, step), d) for d in range(3)]
+    Ey = [basis_matrix(kv, 3, coef_centres(kv, m1, step), d) for d in range(3)]
+    mus = [(mu * f, mu * f) for f in ADAPT_FACTORS]
+    Cs = model.solve(mus, x0=x0)
+    k1 = int(np.argmin(np.abs(np.log(ADAPT_FACTORS))))  # the GCV smoothing itself
+    sigma = float(np.sqrt(model.rss(Cs[k1 : k1 + 1])[0] / max(model.eqs.n - model.trace(mus[k1]), 1.0)))
+    est = np.stack([np.stack([Ex[a] @ C @ Ey[b].T for a, b in ((2, 0), (1, 1), (0, 2))]) for C in Cs])
+    sd = _sd_model(model, mus, Ex, Ey, sigma, step)
+    far = ~model.solver.pen.active[::step, ::step][: est.shape[2], : est.shape[3]]
+    sd[:, :, far] = np.inf
+    return blend(list(Cs), ici_choice(est, sd), step)
+
+
+def _extend(C: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Coefficients no sample reaches, continued from the others as flat as they allow (least
+    second differences along both axes): the surface outside the measured part."""
+    if active.all():
+        return C
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    m0, m1 = active.shape
+    d2 = [sp.csr_matrix(np.diff(np.eye(m), n=min(2, m - 1), axis=0)) for m in (m0, m1)]
+    P = (sp.kron(d2[0].T @ d2[0], sp.identity(m1)) + sp.kron(sp.identity(m0), d2[1].T @ d2[1])).tocsr()
+    free = np.flatnonzero(~active.ravel())
+    fixed = np.flatnonzero(active.ravel())
+    out = C.ravel().copy()
+    A = P[free][:, free].tocsc() + 1e-12 * sp.identity(free.size, format="csc")
+    out[free] = splu(A).solve(-(P[free][:, fixed] @ out[fixed]))
+    return out.reshape(m0, m1)
+
 
 def _isolated_points(xy: np.ndarray, r: np.ndarray, thr: float) -> np.ndarray:
-    """:func:`_isolated_spikes` for points anywhere: over ``thr`` and 3x the median of the 8 nearest."""
+    """Probe misfires anywhere: residuals over ``thr`` and over 3x the median of the 8 nearest."""
     from scipy.spatial import cKDTree
 
     a = np.abs(r)
@@ -41,177 +265,85 @@ def _isolated_points(xy: np.ndarray, r: np.ndarray, thr: float) -> np.ndarray:
     return out
 
 
-
-def _adapt_scattered(factor, rhs, A, ku, kv, shape, sigma, n_noise: int = ADAPT_NOISE_SAMPLES):
-    """:func:`fit_grid._adapt_grid` for the sparse solver: the candidates are sparse LU solves, and the
-    standard deviations of their second derivatives come from ``n_noise`` simulated noise clouds
-    (the same ones for every candidate) fitted alike, smoothed over a knot span or so.
-
-    Parameters
-    ----------
-    factor : callable
-        ``factor(f)`` -> the LU factorisation of the system at ``f`` times the GCV smoothing.
-    rhs : (m,) float
-        ``A^T z``.
-    A : sparse (n, m)
-        Design matrix of the points used.
-    shape : (m0, m1)
-        Coefficient grid.
-    sigma : float
-        Noise standard deviation, mm.
-    """
-    from scipy.ndimage import gaussian_filter
-
-    m0, m1 = shape
-    step = max(1, -(-max(m0, m1) // ADAPT_EVAL_MAX))
-    Ex = [basis_matrix(ku, 3, coef_centres(ku, m0, step), d) for d in range(3)]
-    Ey = [basis_matrix(kv, 3, coef_centres(kv, m1, step), d) for d in range(3)]
-    noise = A.T @ np.random.default_rng(2024).standard_normal((A.shape[0], n_noise))
-    K = len(ADAPT_FACTORS)
-    est = np.empty((K, 3, Ex[0].shape[0], Ey[0].shape[0]))
-    sd = np.empty_like(est)
-    Cs = [None] * K
-    # the GCV weight (factor 1) first: its factorisation is the one at hand
-    for k in sorted(range(K), key=lambda k: abs(np.log(ADAPT_FACTORS[k]))):
-        lu = factor(ADAPT_FACTORS[k])
-        C = lu.solve(rhs).reshape(m0, m1)
-        N = lu.solve(noise).T.reshape(n_noise, m0, m1)
-        Cs[k] = C
-        for c, (a, b) in enumerate(((2, 0), (1, 1), (0, 2))):
-            est[k, c] = Ex[a] @ C @ Ey[b].T
-            var = np.mean((Ex[a] @ N @ Ey[b].T) ** 2, axis=0)
-            sd[k, c] = sigma * np.sqrt(gaussian_filter(var, 1.0 / step, mode="nearest"))
-    return blend(Cs, ici_choice(est, sd), step)
-
-
-def _design(x, knots):
-    from scipy.interpolate import BSpline
-
-    return BSpline.design_matrix(x, knots, 3).tocsr()
+def _between(grid: KnotGrid, surf, pts: np.ndarray, used: np.ndarray, max_pairs: int = 200_000) -> float:
+    """Largest deviation of the surface from the data's linear mean at the midpoints of pairs of
+    samples that share a knot cell (consecutive in cell order), at most ``max_pairs`` of them."""
+    idx = np.flatnonzero(used)
+    i, _ = grid.locate(pts[idx, 0], 0)
+    j, _ = grid.locate(pts[idx, 1], 1)
+    order = np.argsort(i * grid.spans[1] + j, kind="stable")
+    cid = (i * grid.spans[1] + j)[order]
+    same = np.flatnonzero(cid[1:] == cid[:-1])[:: max(1, -(-len(cid) // max_pairs))]
+    if same.size == 0:
+        return 0.0
+    a, b = idx[order[same]], idx[order[same + 1]]
+    mid = 0.5 * (pts[a, :2] + pts[b, :2])
+    return float(np.abs(surf.height(mid[:, 0], mid[:, 1]) - 0.5 * (pts[a, 2] + pts[b, 2])).max())
 
 
 def fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None, *, grid: GridLayout | None = None,
-                   layout: str = "scattered"):
-    """Sparse penalised least squares on the points as they are (scattered clouds, grids with holes
-    or with probe misfires left out: exact for the points present, where EM filling was not)."""
-    import scipy.sparse as sp
+                  layout: str = "scattered"):
+    """Penalised least squares on the points as they are: scattered clouds, grids with holes or with
+    probe misfires left out (a knot per grid line there, as on a complete grid).
 
+    One BLAS thread: the dense work here is small (axis matrices of a few hundred), where threads
+    cost more than they give on a busy host (docs/benchmarks.md).
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _fit_scattered(pts, opts, grid, layout)
+
+
+def _plane(kg: KnotGrid, x, y, z) -> tuple[np.ndarray, np.ndarray]:
+    """The least-squares plane of the points: its heights (n,) and its coefficients (m0, m1) on ``kg``
+    (a linear function's coefficients are its values at the Greville abscissae, ``lo + h (i - 1)``
+    on uniform knots). The fit is of the heights above it: the same fit (the penalty ignores planes),
+    with the solver's tolerances relative to the shape rather than to the part's height or tilt."""
+    xc, yc = float(np.mean(x)), float(np.mean(y))
+    A = np.column_stack([np.ones_like(x), x - xc, y - yc])
+    p = np.linalg.lstsq(A, z, rcond=None)[0]
+    m0, m1 = kg.shape
+    gx = kg.lo[0] + kg.h[0] * (np.arange(m0) - 1.0) - xc
+    gy = kg.lo[1] + kg.h[1] * (np.arange(m1) - 1.0) - yc
+    return A @ p, p[0] + p[1] * gx[:, None] + p[2] * gy[None, :]
+
+
+def _fit_scattered(pts: np.ndarray, opts: FitOptions, grid: GridLayout | None, layout: str):
     x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
-    n = len(x)
-    x0, x1, y0, y1 = x.min(), x.max(), y.min(), y.max()
-    if grid is not None:  # a knot per grid line, as on a complete grid
-        sx_, sy_ = spans_for(grid.shape[0], opts), spans_for(grid.shape[1], opts)
+    if grid is not None:
+        kg = KnotGrid((float(x.min()), float(y.min())), (float(x.max()), float(y.max())),
+                      (spans_for(grid.shape[0], opts), spans_for(grid.shape[1], opts)))
     else:
-        # one knot span per ~1.5 mean spacings: scattered samples leave gaps a knot per sample would
-        # have to bridge, and the sparse solve costs grow with the square of the coefficients
-        spacing = np.sqrt((x1 - x0) * (y1 - y0) / n)
-        sx_ = spans_for(int(round((x1 - x0) / (SCATTER_SPACING * spacing))) + 1, opts)
-        sy_ = spans_for(int(round((y1 - y0) / (SCATTER_SPACING * spacing))) + 1, opts)
-    ku, kv = knots_for(x0, x1, sx_), knots_for(y0, y1, sy_)
-    Bu, Bv = _design(x, ku), _design(y, kv)
-    mu_, mv_ = Bu.shape[1], Bv.shape[1]
-    du = Bu.data.reshape(n, 4)
-    dv = Bv.data.reshape(n, 4)
-    iu = Bu.indices.reshape(n, 4)
-    iv = Bv.indices.reshape(n, 4)
-    data = (du[:, :, None] * dv[:, None, :]).reshape(-1)
-    cols = (iu[:, :, None] * mv_ + iv[:, None, :]).reshape(-1)
-    indptr = np.arange(0, 16 * n + 1, 16)
-    A = sp.csr_matrix((data, cols, indptr), shape=(n, mu_ * mv_))
-    G = (A.T @ A).tocsc()
-    Pu, Pv = sp.csr_matrix(diff_penalty(mu_)), sp.csr_matrix(diff_penalty(mv_))
-    Iu, Iv = sp.identity(mu_, format="csr"), sp.identity(mv_, format="csr")
-    P = (sp.kron(Pu, Iv) + sp.kron(Iu, Pv)).tocsc()
-    scale = G.diagonal().sum() / P.diagonal().sum()
-    used = np.ones(n, bool)
-    rhs = A.T @ z
-    rng = np.random.default_rng(12345)
-    probes = rng.choice([-1.0, 1.0], size=(mu_ * mv_, 6))
-    ridge = 1e-10 * scale * sp.identity(mu_ * mv_, format="csc")
-
-    last = {}
-
-    def factor(mu, G_):
-        from scipy.sparse.linalg import splu
-
-        # sparse LU of the symmetric positive definite system, symmetric ordering, no pivoting:
-        # 0.11 s at 70 x 70 coefficients, 4.5 s at 214 x 214 here (COLAMD with pivoting: 0.25 s
-        # and 11 s; LAPACK's banded Cholesky took ~1.9 s at 101 x 101)
-        key = (float(mu), id(G_))
-        if key not in last:
-            last.clear()
-            last[key] = splu((G_ + (mu * scale) * P + ridge).tocsc(), permc_spec="MMD_AT_PLUS_A",
-                             diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-        return last[key]
-
-    def solve(mu, G_, rhs_, want_trace=False):
-        lu = factor(mu, G_)
-        c = lu.solve(rhs_)
-        tr = None
-        if want_trace:
-            tr = float(np.mean(np.sum(probes * lu.solve(G_ @ probes), axis=0)))
-        return c, tr
-
-    def gcv(log_mu, G_, rhs_, A_, z_):
-        c, tr = solve(10.0**log_mu, G_, rhs_, True)
-        rss = float(np.sum((A_ @ c - z_) ** 2))
-        m = len(z_)
-        return m * rss / max(m - tr, 1e-9) ** 2, c
-
-    def search(G_, rhs_, A_, z_):
-        if opts.smoothing is not None:
-            return opts.smoothing, solve(opts.smoothing, G_, rhs_)[0]
-        grid = np.arange(-6.0, 6.01, 2.0)
-        vals = [gcv(g, G_, rhs_, A_, z_)[0] for g in grid]
-        k = int(np.argmin(vals))
-        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
-        phi = (np.sqrt(5) - 1) / 2
-        a, b = hi - phi * (hi - lo), lo + phi * (hi - lo)
-        fa, fb = gcv(a, G_, rhs_, A_, z_)[0], gcv(b, G_, rhs_, A_, z_)[0]
-        for _ in range(4):
-            if fa < fb:
-                hi, b, fb = b, a, fa
-                a = hi - phi * (hi - lo)
-                fa = gcv(a, G_, rhs_, A_, z_)[0]
-            else:
-                lo, a, fa = a, b, fb
-                b = lo + phi * (hi - lo)
-                fb = gcv(b, G_, rhs_, A_, z_)[0]
-        mu = 10.0 ** (0.5 * (lo + hi))
-        return mu, solve(mu, G_, rhs_)[0]
-
+        kg = choose_knots(x, y, opts)
+    zp, Cp = _plane(kg, x, y, z)
+    zr = z - zp
+    model = _Model.build(kg, x, y, zr)
+    used = np.ones(len(z), bool)
     # probe misfires first, at a fixed moderate smoothing (GCV with the spikes in would follow them)
-    c0, _ = solve(SCREEN_SMOOTHING if opts.smoothing is None else opts.smoothing, G, rhs)
-    r = A @ c0 - z
+    screen = SCREEN_SMOOTHING if opts.smoothing is None else opts.smoothing
+    C0 = model.solve([(screen, screen)], tol=SCAN_TOL)[0]
+    r = evaluate(kg, C0, x, y) - zr
     sig = 1.4826 * np.median(np.abs(r))
     out = _isolated_points(pts[:, :2], r, max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
-    Au, zu = A, z
     if out.any():
         used = ~out
-        Au, zu = A[used], z[used]
-        G = (Au.T @ Au).tocsc()
-        rhs = Au.T @ zu
-    mu, c = search(G, rhs, Au, zu)
-    extra = {}
-    C = c.reshape(mu_, mv_)
-    if opts.smoothing is None and opts.adaptive:
-        lu = factor(mu, G)
-        tr = float(np.mean(np.sum(probes * lu.solve(G @ probes), axis=0)))
-        sigma = float(np.sqrt(np.sum((Au @ c - zu) ** 2) / max(len(zu) - tr, 1.0)))
-        C, ch = _adapt_scattered(lambda f: factor(mu * f, G), rhs, Au, ku, kv, (mu_, mv_), sigma)
-        c = C.ravel()
-        extra["adaptive_smoothing"] = adapt_report(ch, (mu, mu))
-    surf = clamped_surface(ku, kv, C)
-    z_fit = A @ c
-    # between samples: midpoints of nearest-neighbour pairs against the data's linear mean
-    from scipy.spatial import cKDTree
-
-    sub = np.flatnonzero(used)[:: max(1, int(used.sum()) // 200_000)]
-    tree = cKDTree(pts[used][:, :2])
-    _, nb = tree.query(pts[sub, :2], k=2)
-    j = np.flatnonzero(used)[nb[:, 1]]
-    mid = 0.5 * (pts[sub, :2] + pts[j, :2])
-    between = np.abs(surf.height(mid[:, 0], mid[:, 1]) - 0.5 * (z[sub] + z[j]))
-    return surf, z_fit, np.flatnonzero(~used), float(between.max()), layout, (mu, mu), extra
-
-
+        model = _Model.build(kg, x[used], y[used], zr[used])
+    extra = {"knot_spacing_mm": [float(h) for h in kg.h]}
+    if opts.smoothing is not None:
+        mu = float(opts.smoothing)
+        C = model.solve([(mu, mu)], x0=C0[None])[0]
+    else:
+        mu, scan = _gcv(model)
+        near = [int(np.argmin(np.abs(scan["log_mu"] - np.log10(mu * f)))) for f in ADAPT_FACTORS]
+        if opts.adaptive:
+            C, ch = _adapt(model, mu, scan["solutions"][near])
+            extra["adaptive_smoothing"] = adapt_report(ch, (mu, mu))
+        else:
+            C = model.solve([(mu, mu)], x0=scan["solutions"][near[1:2]])[0]
+    C = _extend(C, model.solver.pen.active) + Cp
+    surf = clamped_surface(kg.knots(0), kg.knots(1), C)
+    z_fit = evaluate(kg, C, x, y)
+    extra["cg_iterations"] = int(sum(model.solver.iterations))
+    between = _between(kg, surf, pts, used)
+    return Solved(surf, UniformSpline(kg, C), z_fit, np.flatnonzero(~used), between, layout, (mu, mu), extra)

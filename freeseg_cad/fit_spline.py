@@ -8,6 +8,7 @@ smoother diagonalised (:class:`AxisSmoother`), and the locally adapted smoothing
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -15,6 +16,10 @@ import numpy as np
 from .surface import BSplineSurface, basis_matrix
 
 PENALTY_ORDER = 4
+#: b_a(s) = CUBIC[a] @ (1, s, s^2, s^3): the four uniform cubic B-splines that are non-zero on a span
+CUBIC = np.array([[1, -3, 3, -1], [4, 0, -6, 3], [1, 3, 3, -3], [0, 0, 0, 1]], float) / 6.0
+#: the partial derivatives (a, b) = d^(a+b) / dx^a dy^b that curvature needs
+DERIVATIVES = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
 
 if TYPE_CHECKING:
     from .fit import FitOptions
@@ -85,21 +90,43 @@ class AxisSmoother:
     Uses the generalised eigenproblem ``G v = θ (G + sP) v`` (θ in [0, 1], the penalty's null
     space at θ = 1 exactly to rounding); the textbook Cholesky form ``R^-1 P R^-T`` lost the null
     space (cond(G) ~ 2e11 with the outer, barely supported basis functions) and biased quadratics.
+
+    Parameters
+    ----------
+    G : (m, m) float
+        The axis' Gram matrix: ``B^T B`` of the grid lines (:meth:`at`), or the reference Gram of the
+        scattered solver (the basis' integral products times the sample density).
+    B : (n, m) float, optional
+        The basis at the grid lines; gives ``W = B T`` (the data-space transform of the grid solver).
+
+    Attributes
+    ----------
+    scale : float
+        ``tr G / tr P``: the relative smoothing μ means the penalty weight ``λ = μ · scale``.
+    d : (m,) float
+        Eigenvalues of ``scale · P`` relative to ``G``.
+    T : (m, m) float
+        Coefficients from the diagonalised data: ``T^T G T = I``, ``T^T (scale P) T = diag(d)``.
     """
 
-    def __init__(self, x: np.ndarray, knots: np.ndarray):
+    def __init__(self, G: np.ndarray, *, B: np.ndarray | None = None):
         from scipy.linalg import eigh
 
-        B = basis_matrix(knots, 3, x)
-        G = B.T @ B
-        P = diff_penalty(B.shape[1])
+        P = diff_penalty(G.shape[0])
+        self.G, self.P = G, P
         self.scale = float(np.trace(G) / np.trace(P))
         theta, V = eigh(G, G + self.scale * P)
         theta = np.clip(theta, 1e-300, 1.0)
         self.d = (1.0 - theta) / theta
         self.T = V / np.sqrt(theta)[None, :]  # coefficients = T diag(shrink) W^T data
-        self.W = B @ self.T
         self.B = B
+        self.W = None if B is None else B @ self.T
+
+    @classmethod
+    def at(cls, x: np.ndarray, knots: np.ndarray) -> AxisSmoother:
+        """The axis smoother of samples at ``x`` (a grid's lines)."""
+        B = basis_matrix(knots, 3, x)
+        return cls(B.T @ B, B=B)
 
     def shrink(self, mu: float) -> np.ndarray:
         return 1.0 / (1.0 + mu * self.d)
@@ -176,3 +203,111 @@ def coef_centres(knots: np.ndarray, m: int, step: int) -> np.ndarray:
     return np.clip(knots[2 : 2 + m], knots[3], knots[-4])[::step]
 
 
+# -- uniform knot grids ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class KnotGrid:
+    """Uniform knot spans over a box: ``spans[k]`` spans of width ``h[k]`` from ``lo[k]`` (mm).
+
+    The basis is the uniform, unclamped cubic one of :func:`~freeseg_cad.fit_spline.knots_for`:
+    ``spans + 3`` coefficients per axis; coefficient ``i + a`` (a = 0..3) is non-zero on span ``i``.
+    """
+
+    lo: tuple[float, float]
+    hi: tuple[float, float]
+    spans: tuple[int, int]
+
+    @property
+    def h(self) -> tuple[float, float]:
+        return tuple((b - a) / s for a, b, s in zip(self.lo, self.hi, self.spans, strict=True))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """The coefficient grid."""
+        return self.spans[0] + 3, self.spans[1] + 3
+
+    def knots(self, axis: int) -> np.ndarray:
+        return knots_for(self.lo[axis], self.hi[axis], self.spans[axis])
+
+    def locate(self, c: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
+        """Span index (n,) int and local coordinate in [0, 1] (n,) of coordinates ``c`` mm."""
+        u = (np.asarray(c, float) - self.lo[axis]) / self.h[axis]
+        i = np.clip(np.floor(u).astype(np.int64), 0, self.spans[axis] - 1)
+        return i, u - i
+
+    def counts(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Points per knot cell, (spans_x, spans_y) int."""
+        i, _ = self.locate(x, 0)
+        j, _ = self.locate(y, 1)
+        return np.bincount(i * self.spans[1] + j, minlength=self.spans[0] * self.spans[1]).reshape(self.spans)
+
+
+def local_basis(s: np.ndarray, nderiv: int = 0, h: float = 1.0) -> np.ndarray:
+    """The four non-zero cubic B-splines (or a derivative, per mm with span ``h``) at local
+    coordinates ``s``: (4, n)."""
+    powers = np.stack([np.ones_like(s), s, s * s, s * s * s])
+    C = CUBIC
+    for _ in range(nderiv):
+        C = C[:, 1:] * np.arange(1, C.shape[1])[None, :]
+        powers = powers[:-1]
+    return (C @ powers) / h**nderiv
+
+
+def evaluate(grid: KnotGrid, C: np.ndarray, x: np.ndarray, y: np.ndarray, *, du: int = 0, dv: int = 0):
+    """The spline of coefficients ``C`` (m0, m1) (or a partial derivative) at points (n,), mm."""
+    return derivatives(grid, C, x, y, which=((du, dv),))[(du, dv)]
+
+
+def derivatives(grid: KnotGrid, C: np.ndarray, x: np.ndarray, y: np.ndarray, *,
+                which=DERIVATIVES, chunk: int = 250_000) -> dict:
+    """Partial derivatives ``{(a, b): d^(a+b) f / dx^a dy^b}`` (n,) each of the spline of coefficients
+    ``C`` (m0, m1) on ``grid`` at points (n,) mm: 16 coefficients a point, in chunks of ``chunk``."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    out = {w: np.empty(len(x)) for w in which}
+    nu, nv = max(w[0] for w in which), max(w[1] for w in which)
+    for lo in range(0, len(x), chunk):
+        sl = slice(lo, lo + chunk)
+        i, s = grid.locate(x[sl], 0)
+        j, t = grid.locate(y[sl], 1)
+        bs = [local_basis(s, d, grid.h[0]) for d in range(nu + 1)]
+        bt = [local_basis(t, d, grid.h[1]) for d in range(nv + 1)]
+        acc = {w: np.zeros(len(s)) for w in which}
+        for a in range(4):
+            for c in range(4):
+                g = C[i + a, j + c]
+                for w in which:
+                    acc[w] += bs[w[0]][a] * bt[w[1]][c] * g
+        for w in which:
+            out[w][sl] = acc[w]
+    return out
+
+
+@dataclass(frozen=True)
+class UniformSpline:
+    """A fitted spline on its uniform (unclamped) knots: fast exact evaluation at many points.
+
+    Attributes
+    ----------
+    grid : KnotGrid
+    coefficients : (m0, m1) float
+        Height coefficients, mm (the same surface as the clamped :class:`BSplineSurface` on the domain).
+    """
+
+    grid: KnotGrid
+    coefficients: np.ndarray
+
+    def derivatives(self, x: np.ndarray, y: np.ndarray, which=DERIVATIVES) -> dict:
+        return derivatives(self.grid, self.coefficients, x, y, which=which)
+
+
+@dataclass(frozen=True)
+class Solved:
+    """What a solver hands back to :func:`freeseg_cad.fit.fit_surface`."""
+
+    surface: BSplineSurface
+    spline: UniformSpline
+    z_fit: np.ndarray
+    outliers: np.ndarray
+    between_mm: float
+    layout: str
+    smoothing: tuple[float, float]
+    extra: dict = field(default_factory=dict)

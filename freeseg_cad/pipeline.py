@@ -111,17 +111,11 @@ def analyse(cloud, *, smoothing: float | None = None, progress=None) -> Segmenta
 
 
 def _curvature_at_points(fit: FitResult) -> Curvature:
-    """Curvature at each point; on a grid through the separable evaluation (~10x faster)."""
-    from .curvature import curvature_from_derivatives
+    """Curvature at each point (:func:`freeseg_cad.curvature.sample_curvature`: separable on a grid,
+    on the fit's uniform knots otherwise)."""
+    from .curvature import sample_curvature
 
-    grid = fit.grid  # detected once, by the fit
-    if grid is not None:
-        d = fit.surface.grid_derivatives(grid.x, grid.y, 2)
-        if len(grid.x) * len(grid.y) <= 1.5 * len(grid.ix):  # (nearly) full: on the grid, then gather
-            return curvature_from_derivatives(d).take(grid.ix * len(grid.y) + grid.iy)
-        sel = {k: v[grid.ix, grid.iy] for k, v in d.items() if k != "S"}
-        return curvature_from_derivatives(sel)
-    return surface_curvature(fit.surface, fit.uv[:, 0], fit.uv[:, 1])
+    return sample_curvature(fit)
 
 
 def _stage_reporter(progress):

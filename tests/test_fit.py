@@ -131,7 +131,13 @@ def test_holes_outliers_and_offsets_are_handled(cloud_of):
     assert fa.max_deviation_mm < 10 * NOISE
     ca = surface_curvature(fa.surface, pts[:, 0], pts[:, 1])
     cb = surface_curvature(fb.surface, shifted[:, 0], shifted[:, 1])
-    assert np.abs(ca.H - cb.H).max() < 1e-6
+    # one smoothing: the same fit to rounding; locally adapted, a rounding-level difference may tip the
+    # choice at a borderline coefficient (here near the edge), which moves H there by ~1e-6 /mm
+    assert np.abs(ca.H - cb.H).max() < 1e-5
+    one = FitOptions(adaptive=False)
+    c1 = surface_curvature(fit_surface(pts, one).surface, pts[:, 0], pts[:, 1])
+    c2 = surface_curvature(fit_surface(shifted, one).surface, shifted[:, 0], shifted[:, 1])
+    assert np.abs(c1.H - c2.H).max() < 1e-8
     t = wp.curvature(pts[:, 0], pts[:, 1])
     assert np.sqrt(np.mean((ca.H - t.H) ** 2)) / np.sqrt(np.mean(t.H**2)) < 0.08
 

@@ -1,0 +1,401 @@
+"""Exact normal equations of scattered points on a uniform knot grid, and their fast solver.
+
+On one knot span a uniform cubic B-spline is a fixed cubic polynomial of the local coordinate
+``s`` in [0, 1), so a point's 16 basis products on its cell are fixed polynomials of ``(s, t)``
+and the least-squares normal equations ``(B^T B) c = B^T z`` depend on the points only through 49
+moments ``sum s^p t^q`` (p, q <= 6) and 16 moments ``sum z s^p t^q`` (p, q <= 3) per knot cell:
+one pass of ``np.bincount`` each, exact (no binning error), whatever the number of points.
+
+The penalised system ``(B^T B + Q(λ)) c = B^T z``, with the sandwich penalty ``Q`` of the grid
+solver (``λx Px⊗Gy + λy Gx⊗Py + λx λy Px⊗Py``, ``G`` the axis reference Grams), is solved by
+preconditioned conjugate gradients (:class:`PenalisedSolver`). The preconditioner is the same
+system for samples of uniform density, ``(Gx + λx Px) ⊗ (Gy + λy Py)``: two banded Cholesky solves
+per axis, diagonally rescaled to the actual data weight. Where the cloud leaves part of its box
+empty (a round part, an L, holes), the coefficients no sample reaches are left out, the penalty keeps
+only the differences among the others (as at the box's edges), and a strip of coefficients along
+that inner boundary, where the uniform model is wrong, is solved exactly (sparse LU) beside it
+(additive Schwarz).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .fit_spline import CUBIC, PENALTY_ORDER, KnotGrid
+
+__all__ = ["NormalEquations", "normal_equations", "supported", "reference_gram", "RestrictedPenalty",
+           "PenalisedSolver"]
+
+#: b_a(s) b_b(s) = sum_p _PRODUCTS[p, a, b] s^p
+_PRODUCTS = np.stack([[np.convolve(CUBIC[a], CUBIC[b]) for b in range(4)] for a in range(4)])
+_PRODUCTS = _PRODUCTS.transpose(2, 0, 1)
+#: a cell's 16 x 16 block from its 49 moments: L[a, b, c, d] = sum_pq U[p, a, b] U[q, c, d] m[p, q]
+_U16 = _PRODUCTS.reshape(7, 16)
+STRIP_WIDTH = 8  # coefficients of the exactly solved strip along the inner boundary of the active set
+
+
+@dataclass(frozen=True)
+class NormalEquations:
+    """``B^T B``, ``B^T z`` and ``z^T z`` of points on a :class:`KnotGrid`.
+
+    Attributes
+    ----------
+    grid : KnotGrid
+    counts : (sx, sy) int
+        Points per knot cell.
+    gram_stencil : (7, 7, m0, m1) float
+        ``B^T B`` over the coefficient grid as its coupling stencil (see :func:`_stencil_pattern`).
+    rhs : (m0, m1) float
+        ``B^T z``, mm.
+    zz : float
+        ``z^T z``, mm².
+    n : int
+    """
+
+    grid: KnotGrid
+    counts: np.ndarray
+    gram_stencil: np.ndarray
+    rhs: np.ndarray
+    zz: float
+    n: int
+    extra: dict = field(default_factory=dict)
+
+
+def supported(cells: np.ndarray) -> np.ndarray:
+    """(m0, m1) bool: the coefficients whose support (4 x 4 knot cells) meets ``cells`` (sx, sy) bool."""
+    sx, sy = cells.shape
+    out = np.zeros((sx + 3, sy + 3), bool)
+    for a in range(4):
+        for c in range(4):
+            out[a : a + sx, c : c + sy] |= cells
+    return out
+
+
+def _stencil_pattern(w: int, m0: int, m1: int):
+    """Where a (w, w, m0, m1) coupling stencil of reach ``r = (w - 1) / 2`` (``S[di+r, dj+r, i, j]``
+    couples coefficient (i, j) to (i+di, j+dj)) lands in CSR: every in-range entry, rows in row-major
+    order, their columns sorted. Returns (in-range mask (m0, m1, w, w), column indices, indptr)."""
+    r = (w - 1) // 2
+    d = np.arange(-r, r + 1)
+    I = np.arange(m0)[:, None, None, None] + d[None, None, :, None]  # noqa: E741
+    J = np.arange(m1)[None, :, None, None] + d[None, None, None, :]
+    ok = np.broadcast_to((I >= 0) & (I < m0) & (J >= 0) & (J < m1), (m0, m1, w, w))
+    cols = np.broadcast_to(I * m1 + J, (m0, m1, w, w))[ok].astype(np.int32)
+    indptr = np.concatenate([[0], np.cumsum(ok.reshape(m0 * m1, w * w).sum(axis=1))]).astype(np.int32)
+    return ok, cols, indptr
+
+
+def _stencil_csr(S: np.ndarray, pattern=None):
+    """CSR matrix of a coupling stencil (see :func:`_stencil_pattern`); stencils of one reach share
+    the sparsity pattern."""
+    import scipy.sparse as sp
+
+    w, _, m0, m1 = S.shape
+    ok, cols, indptr = pattern or _stencil_pattern(w, m0, m1)
+    vals = np.ascontiguousarray(S.transpose(2, 3, 0, 1))[ok]
+    return sp.csr_matrix((vals, cols, indptr), shape=(m0 * m1,) * 2)
+
+
+def normal_equations(grid: KnotGrid, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> NormalEquations:
+    """The exact normal equations of the points ``(x, y, z)`` (n,) each, mm, on ``grid``."""
+    sx, sy = grid.spans
+    i, s = grid.locate(x, 0)
+    j, t = grid.locate(y, 1)
+    cid = i * sy + j
+    nc = sx * sy
+    sp_ = [np.ones_like(s)]
+    tp = [np.ones_like(t)]
+    for _ in range(6):
+        sp_.append(sp_[-1] * s)
+        tp.append(tp[-1] * t)
+    mom = np.empty((49, nc))
+    for p in range(7):
+        for q in range(7):
+            mom[7 * p + q] = np.bincount(cid, sp_[p] * tp[q], minlength=nc)
+    zmom = np.empty((16, nc))
+    for p in range(4):
+        zs = z * sp_[p]
+        for q in range(4):
+            zmom[4 * p + q] = np.bincount(cid, zs * tp[q], minlength=nc)
+    T = np.tensordot(_U16, mom.reshape(7, 7, nc), axes=(0, 1))  # (16 [c, d], 7 [p], nc)
+    L = np.einsum("pj,kpn->jkn", _U16, T, optimize=True).reshape(4, 4, 4, 4, sx, sy)
+    m0, m1 = grid.shape
+    Gs = np.zeros((7, 7, m0, m1))
+    for a in range(4):
+        for b in range(4):
+            for c in range(4):
+                for d in range(4):
+                    Gs[b - a + 3, d - c + 3, a : a + sx, c : c + sy] += L[a, b, c, d]
+    Bz = np.einsum("ap,cq,pqn->acn", CUBIC, CUBIC, zmom.reshape(4, 4, nc)).reshape(4, 4, sx, sy)
+    rhs = np.zeros((m0, m1))
+    for a in range(4):
+        for c in range(4):
+            rhs[a : a + sx, c : c + sy] += Bz[a, c]
+    counts = np.rint(mom[0]).astype(np.int64).reshape(sx, sy)
+    return NormalEquations(grid, counts, Gs, rhs, float(z @ z), len(z))
+
+
+# -- the penalty ---------------------------------------------------------------------------------
+def _along(S, V: np.ndarray, axis: int) -> np.ndarray:
+    """The sparse matrix ``S`` (p, m) applied along ``axis`` (1 or 2) of stacked arrays (k, m0, m1)."""
+    k, m0, m1 = V.shape
+    if axis == 2:
+        return np.ascontiguousarray((S @ V.reshape(k * m0, m1).T).T).reshape(k, m0, S.shape[0])
+    X = np.ascontiguousarray(V.transpose(1, 0, 2)).reshape(m0, k * m1)
+    return np.ascontiguousarray((S @ X).reshape(S.shape[0], k, m1).transpose(1, 0, 2))
+
+
+def _runs(active: np.ndarray, order: int, axis: int) -> np.ndarray:
+    """1 where a difference run of ``order + 1`` coefficients along ``axis`` is all active."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    return sliding_window_view(active, order + 1, axis=axis).all(axis=-1).astype(float)
+
+
+class RestrictedPenalty:
+    """The sandwich penalty ``λx Px⊗Gy + λy Gx⊗Py + λx λy Px⊗Py`` over the active coefficients.
+
+    ``P = D^T D`` with ``D`` the fourth differences (order ``min(4, m - 1)``); ``Gx``, ``Gy`` the
+    reference Grams. Only difference runs wholly inside the active set count, as at the box's
+    edges, so coefficients no sample reaches neither take part nor pull on the fit.
+
+    Parameters
+    ----------
+    gx, gy : (m0, m0), (m1, m1) float
+        Banded (half bandwidth 3) reference Grams.
+    active : (m0, m1) bool
+    """
+
+    def __init__(self, gx: np.ndarray, gy: np.ndarray, active: np.ndarray):
+        import scipy.sparse as sp
+
+        self.gx, self.gy = gx, gy
+        m0, m1 = active.shape
+        self.ox, self.oy = min(PENALTY_ORDER, m0 - 1), min(PENALTY_ORDER, m1 - 1)
+        self.Dx = sp.csr_matrix(np.diff(np.eye(m0), n=self.ox, axis=0))
+        self.Dy = sp.csr_matrix(np.diff(np.eye(m1), n=self.oy, axis=0))
+        self.Px, self.Py = (self.Dx.T @ self.Dx).tocsr(), (self.Dy.T @ self.Dy).tocsr()
+        self.Gx, self.Gy = sp.csr_matrix(gx), sp.csr_matrix(gy)
+        self.active = active
+        self.full = bool(active.all())
+        if self.full:
+            self.mx = self.my = self.mxy = None
+        else:
+            self.mx = _runs(active, self.ox, 0)
+            self.my = _runs(active, self.oy, 1)
+            self.mxy = _runs(_runs(active, self.ox, 0) > 0, self.oy, 1)
+
+    def apply(self, V: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The three terms' ``Q_k V`` for coefficient arrays ``V`` (k, m0, m1); ``Q V`` is
+        ``λx T1 + λy T2 + λx λy T3``."""
+        if self.full:
+            A = _along(self.Px, V, 1)
+            return _along(self.Gy, A, 2), _along(self.Py, _along(self.Gx, V, 1), 2), _along(self.Py, A, 2)
+        W1 = _along(self.Dx, V, 1) * self.mx
+        W2 = _along(self.Dy, V, 2) * self.my
+        W3 = _along(self.Dy, W1, 2) * self.mxy  # mx is implied by mxy
+        T1 = _along(self.Dx.T, _along(self.Gy, W1, 2) * self.mx, 1)
+        T2 = _along(self.Dy.T, _along(self.Gx, W2, 1) * self.my, 2)
+        T3 = _along(self.Dx.T, _along(self.Dy.T, W3, 2), 1)
+        return T1, T2, T3
+
+    def stencils(self) -> np.ndarray:
+        """The three terms' coupling stencils (3, 9, 9, m0, m1) among the active coefficients, read
+        off the operator applied to the 81 interleaved sets of coefficients 9 apart (their columns do
+        not overlap: the penalty reaches 4 coefficients)."""
+        m0, m1 = self.active.shape
+        out = np.zeros((3, 9, 9, m0, m1))
+        if self.full:  # Kronecker products: outer products of the axis matrices' diagonals
+            def bands(M, m):
+                B = np.zeros((9, m))
+                for d in range(-4, 5):
+                    if abs(d) < m:
+                        B[d + 4, max(0, -d) : m - max(0, d)] = np.diagonal(M, d)
+                return B
+
+            px, py = bands(self.Px.toarray(), m0), bands(self.Py.toarray(), m1)
+            gx, gy = bands(self.gx, m0), bands(self.gy, m1)
+            for k, (bx, by) in enumerate(((px, gy), (gx, py), (px, py))):
+                out[k] = bx[:, None, :, None] * by[None, :, None, :]
+            return out
+        for c0 in range(min(9, m0)):
+            for c1 in range(min(9, m1)):
+                E = np.zeros((1, m0, m1))
+                E[0, c0::9, c1::9] = 1.0
+                E[0] *= self.active
+                T = np.stack(self.apply(E))[:, 0]
+                for di in range(-4, 5):
+                    i0 = c0 + di
+                    a0 = 0 if i0 >= 0 else -(-i0 // 9)  # first member whose neighbour is in range
+                    rows = np.arange(c0 + 9 * a0, m0, 9)
+                    rows = rows[rows + di < m0]
+                    if not rows.size:
+                        continue
+                    for dj in range(-4, 5):
+                        j0 = c1 + dj
+                        b0 = 0 if j0 >= 0 else -(-j0 // 9)
+                        cols = np.arange(c1 + 9 * b0, m1, 9)
+                        cols = cols[cols + dj < m1]
+                        if cols.size:
+                            out[:, di + 4, dj + 4, rows[:, None], cols[None, :]] = (
+                                T[:, (rows + di)[:, None], (cols + dj)[None, :]])
+        if not self.full:
+            out *= self.active
+        return out
+
+
+# -- the solver ----------------------------------------------------------------------------------
+def _banded_upper(A: np.ndarray, k: int) -> np.ndarray:
+    m = A.shape[0]
+    ab = np.zeros((k + 1, m))
+    for d in range(min(k, m - 1) + 1):
+        ab[k - d, d:] = np.diagonal(A, d)
+    return ab
+
+
+class PenalisedSolver:
+    """Solves ``(B^T B + Q(λ)) c = r`` over the active coefficients for several λ at once.
+
+    Parameters
+    ----------
+    eqs : NormalEquations
+    penalty : RestrictedPenalty
+    scales : (2,) float
+        ``λ = μ · scale`` per axis (:attr:`freeseg_cad.fit_spline.AxisSmoother.scale`).
+    """
+
+    def __init__(self, eqs: NormalEquations, penalty: RestrictedPenalty, scales: tuple[float, float]):
+        from scipy.ndimage import binary_dilation
+
+        self.eqs, self.pen, self.scales = eqs, penalty, scales
+        self.shape = eqs.grid.shape
+        self.mask = penalty.active.astype(float)
+        self._cache: dict = {}
+        # B^T B and the three penalty terms on one sparsity pattern (the 9 x 9 stencil): the system
+        # matrix of a λ is one linear combination of their data
+        G9 = np.zeros((9, 9) + self.shape)
+        G9[1:8, 1:8] = eqs.gram_stencil
+        pattern = _stencil_pattern(9, *self.shape)
+        mats = [_stencil_csr(S, pattern) for S in (G9, *penalty.stencils())]
+        self._indices, self._indptr = mats[0].indices, mats[0].indptr
+        self._data = [m.data for m in mats]
+        self.gram = mats[0]  # B^T B
+        self._q12 = None
+        self._scale = float(np.abs(self._data[0]).max() + np.abs(self._data[1]).max() + 1e-300)
+        self.strip = np.zeros(0, np.int64)
+        if not penalty.full:
+            near = binary_dilation(~penalty.active, iterations=STRIP_WIDTH, border_value=0)
+            self.strip = np.flatnonzero((near & penalty.active).ravel())
+        self.iterations: list[int] = []
+
+    def lambdas(self, mu: tuple[float, float]) -> tuple[float, float]:
+        return mu[0] * self.scales[0], mu[1] * self.scales[1]
+
+    def matrix(self, mu: tuple[float, float]):
+        """The system matrix ``B^T B + Q(λ)`` (CSR, m x m; zero rows and columns where inactive)."""
+        return self._factors(mu)[0]
+
+    def _factors(self, mu: tuple[float, float]):
+        """The system matrix, banded Cholesky factors of both axes of the uniform-density system and
+        the strip's LU, for one μ (cached)."""
+        key = (float(mu[0]), float(mu[1]))
+        if key in self._cache:
+            return self._cache[key]
+        import scipy.sparse as sp
+        from scipy.linalg import cholesky_banded
+
+        lx, ly = self.lambdas(mu)
+        g, q1, q2, q3 = self._data
+        m = self.shape[0] * self.shape[1]
+        if mu[0] == mu[1]:  # λx and λy in the ratio of the scales: two terms
+            if self._q12 is None:
+                self._q12 = self.scales[0] * q1 + self.scales[1] * q2
+            data = g + mu[0] * self._q12
+        else:
+            data = g + lx * q1
+            data += ly * q2
+        data += (lx * ly) * q3
+        A = sp.csr_matrix((data, self._indices, self._indptr), shape=(m, m))
+        pen = self.pen
+        cx = cholesky_banded(_banded_upper(pen.gx + lx * pen.Px.toarray(), PENALTY_ORDER), check_finite=False)
+        cy = cholesky_banded(_banded_upper(pen.gy + ly * pen.Py.toarray(), PENALTY_ORDER), check_finite=False)
+        lu = None
+        if self.strip.size:
+            from scipy.sparse.linalg import splu
+
+            A_s = A[self.strip][:, self.strip].tocsc()
+            lu = splu(A_s, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        if len(self._cache) > 8:
+            self._cache.clear()
+        self._cache[key] = (A, cx, cy, lu)
+        return self._cache[key]
+
+    def apply(self, V: np.ndarray, facs: list) -> np.ndarray:
+        """``A V`` for stacked coefficient arrays (k, m0, m1), system ``k`` that of ``facs[k]``."""
+        out = np.empty_like(V)
+        for k, f in enumerate(facs):
+            out[k] = (f[0] @ V[k].ravel()).reshape(self.shape)
+        return out
+
+    def precondition(self, R: np.ndarray, facs: list) -> np.ndarray:
+        from scipy.linalg.lapack import dpbtrs
+
+        out = np.empty_like(R)
+        for k, (_, cx, cy, lu) in enumerate(facs):
+            Y = dpbtrs(cx, np.asfortranarray(R[k]))[0]  # along x: B is (m0, m1)
+            Y = dpbtrs(cy, Y.T, overwrite_b=1)[0].T  # along y: B is (m1, m0), Fortran order = Y's
+            if lu is not None:
+                Y = np.ascontiguousarray(Y) * self.mask
+                Y.ravel()[self.strip] += lu.solve(R[k].ravel()[self.strip])
+            out[k] = Y
+        return out
+
+    def solve(self, mus: list[tuple[float, float]], R: np.ndarray, *, x0: np.ndarray | None = None,
+              tol: float = 1e-9, max_iter: int = 2000) -> np.ndarray:
+        """Coefficients (k, m0, m1) solving the system at each ``mus[k]`` for right-hand sides ``R``
+        (k, m0, m1) (relative residual under ``tol``, or ``max_iter`` iterations); zero on inactive
+        coefficients. Block conjugate gradients: the systems share the Gram products, and each
+        leaves the block once converged."""
+        facs = [self._factors(mu) for mu in mus]
+        B = R * self.mask
+        X = self.precondition(B, facs) if x0 is None else np.array(x0, float) * self.mask
+        Rr = B - self.apply(X, facs)
+        bn = np.sqrt(np.einsum("kij,kij->k", B, B))
+        bn[bn == 0] = 1.0
+        live = np.flatnonzero(np.sqrt(np.einsum("kij,kij->k", Rr, Rr)) > tol * bn)
+        Z = self.precondition(Rr[live], [facs[k] for k in live])
+        P = Z.copy()
+        rz = np.einsum("kij,kij->k", Rr[live], Z)
+        its = 0
+        while live.size and its < max_iter:
+            its += 1
+            AP = self.apply(P, [facs[k] for k in live])
+            pap = np.einsum("kij,kij->k", P, AP)
+            ok = pap > 1e-30 * np.einsum("kij,kij->k", P, P) * self._scale  # else: no curvature left
+            alpha = np.where(ok, rz / np.where(ok, pap, 1.0), 0.0)
+            X[live] += alpha[:, None, None] * P
+            Rl = Rr[live] - alpha[:, None, None] * AP
+            Rr[live] = Rl
+            keep = ok & (np.sqrt(np.einsum("kij,kij->k", Rl, Rl)) > tol * bn[live])
+            if not keep.all():
+                live, P, Rl, rz = live[keep], P[keep], Rl[keep], rz[keep]
+                if not live.size:
+                    break
+            Z = self.precondition(Rl, [facs[k] for k in live])
+            rz_new = np.einsum("kij,kij->k", Rl, Z)
+            P = Z + (rz_new / rz)[:, None, None] * P
+            rz = rz_new
+        self.iterations.append(its)
+        return X
+
+def reference_gram(grid: KnotGrid, axis: int, weight: float) -> np.ndarray:
+    """``weight · ∫ b_a b_b dx`` over the axis' domain: the Gram of samples of uniform density along
+    it (``weight`` samples per mm), (m, m), half bandwidth 3."""
+    spans, h = grid.spans[axis], grid.h[axis]
+    local = h * (_PRODUCTS / np.arange(1, 8)[:, None, None]).sum(axis=0)
+    G = np.zeros((spans + 3, spans + 3))
+    for i in range(spans):
+        G[i : i + 4, i : i + 4] += local
+    return weight * G

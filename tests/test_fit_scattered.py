@@ -1,0 +1,110 @@
+"""The scattered solver: exact normal equations from cell moments, the iterative solve against a direct
+one (square and round supports), exactness on quadratics, the fast evaluation at the samples, and the
+knot spacing over the measured area."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.interpolate import BSpline
+from scipy.sparse.linalg import splu
+
+from freeseg_cad.curvature import sample_curvature, surface_curvature
+from freeseg_cad.fit import FitOptions, fit_surface
+from freeseg_cad.fit_normal import _stencil_csr, normal_equations
+from freeseg_cad.fit_scattered import _Model, choose_knots
+from freeseg_cad.fit_spline import KnotGrid, evaluate
+
+
+def _design(grid: KnotGrid, x, y):
+    """The (n, m0 m1) design matrix, row-wise Kronecker product of the axis bases."""
+    n = len(x)
+    m0, m1 = grid.shape
+    Bu = BSpline.design_matrix(x, grid.knots(0), 3).tocsr()
+    Bv = BSpline.design_matrix(y, grid.knots(1), 3).tocsr()
+    vals = (Bu.data.reshape(n, 4)[:, :, None] * Bv.data.reshape(n, 4)[:, None, :]).ravel()
+    cols = (Bu.indices.reshape(n, 4)[:, :, None] * m1 + Bv.indices.reshape(n, 4)[:, None, :]).ravel()
+    return sp.csr_matrix((vals, cols, np.arange(0, 16 * n + 1, 16)), shape=(n, m0 * m1))
+
+
+def _disc_points(n, rng, r=20.0):
+    x, y = rng.uniform(-r, r, 3 * n), rng.uniform(-r, r, 3 * n)
+    keep = x * x + y * y <= r * r
+    return x[keep][:n] + 50.0, y[keep][:n] - 30.0
+
+
+def test_normal_equations_from_cell_moments_are_those_of_the_design_matrix():
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(0, 30, 4000), rng.uniform(5, 20, 4000)
+    z = np.sin(x / 5) + y**2 / 100
+    grid = KnotGrid((x.min(), y.min()), (x.max(), y.max()), (20, 11))
+    eqs = normal_equations(grid, x, y, z)
+    A = _design(grid, x, y)
+    G = A.T @ A
+    assert abs(G - _stencil_csr(eqs.gram_stencil)).max() < 1e-12 * abs(G).max()
+    assert np.abs(A.T @ z - eqs.rhs.ravel()).max() < 1e-12 * np.abs(A.T @ z).max()
+    assert eqs.zz == pytest.approx(z @ z, rel=1e-14) and eqs.n == 4000
+    assert eqs.counts.sum() == 4000
+    C = rng.standard_normal(grid.shape)
+    assert np.abs(evaluate(grid, C, x, y) - A @ C.ravel()).max() < 1e-12
+
+
+@pytest.mark.parametrize("round_part", [False, True])
+def test_the_iterative_solve_is_the_direct_one(round_part):
+    rng = np.random.default_rng(4)
+    n = 6000
+    x, y = _disc_points(n, rng) if round_part else (rng.uniform(0, 40, n), rng.uniform(0, 40, n))
+    z = 0.02 * (x - 45) ** 2 - 0.01 * (y + 25) ** 2 + np.sin(x / 3) + rng.normal(0, 0.0035, x.size)
+    model = _Model.build(choose_knots(x, y, FitOptions()), x, y, z)
+    active = model.solver.pen.active
+    assert active.all() != round_part  # a round part leaves its box's corners out
+    idx = np.flatnonzero(active.ravel())
+    for mu in (0.3, 30.0, 3000.0):
+        C = model.solve([(mu, mu)])[0]
+        A = model.solver.matrix((mu, mu))[idx][:, idx].tocsc()
+        ref = np.zeros(active.size)
+        ref[idx] = splu(A).solve(model.eqs.rhs.ravel()[idx])
+        grid = model.eqs.grid
+        err = np.abs(evaluate(grid, C, x, y) - evaluate(grid, ref.reshape(active.shape), x, y)).max()
+        assert err < 1e-6  # mm: a 3500th of the noise (the solves stop at a relative residual of 1e-10)
+        assert np.all(C[~active] == 0)
+
+
+@pytest.mark.parametrize("round_part", [False, True])
+def test_a_quadratic_is_reproduced_exactly_from_scattered_points(round_part):
+    # the penalty (full, or restricted to the coefficients a round part reaches) leaves cubics free
+    rng = np.random.default_rng(5)
+    x, y = _disc_points(3000, rng) if round_part else (rng.uniform(0, 40, 3000), rng.uniform(0, 40, 3000))
+    z = 0.01 * x**2 - 0.004 * x * y + 0.02 * y**2 + 0.1 * x + 3.0
+    for mu in (0.1, 1.0, 1e4):  # 1e4: far heavier than any GCV choice; a quadratic is still free
+        fit = fit_surface(np.column_stack([x, y, z]), FitOptions(smoothing=mu))
+        assert fit.layout == "scattered"
+        assert fit.max_deviation_mm < 1e-6  # mm: the solves' tolerance; a penalised quadratic is off by ~0.1
+        c = surface_curvature(fit.surface, x[:50], y[:50])
+        fx, fy = 0.02 * x[:50] - 0.004 * y[:50] + 0.1, -0.004 * x[:50] + 0.04 * y[:50]
+        K = (0.02 * 0.04 - 0.004**2) / (1 + fx * fx + fy * fy) ** 2
+        assert np.allclose(c.K, K, rtol=1e-5, atol=0)
+
+
+@pytest.mark.parametrize("scattered", [False, True])
+def test_curvature_at_the_samples_is_that_of_the_clamped_surface(cloud_of, scattered):
+    pts = cloud_of("paper", 30, 0.5, 0.0035, 1, scattered)
+    fit = fit_surface(pts)
+    fast = sample_curvature(fit)
+    ref = surface_curvature(fit.surface, pts[:, 0], pts[:, 1])
+    assert fit.spline is not None
+    for a, b in ((fast.K, ref.K), (fast.H, ref.H), (fast.k1, ref.k1), (fast.k2, ref.k2)):
+        assert np.abs(a - b).max() < 1e-9 * (1 + np.abs(b).max())
+
+
+def test_knot_spacing_follows_the_measured_area():
+    # a round part has 1/0.785 as many points per area as its box: the spans follow the part
+    rng = np.random.default_rng(6)
+    n = 20000
+    x, y = _disc_points(n, rng, r=50.0)
+    grid = choose_knots(x, y, FitOptions())
+    expected = 1.5 * np.sqrt(np.pi * 50.0**2 / n)
+    assert grid.h[0] == pytest.approx(expected, rel=0.06) and grid.h[1] == pytest.approx(expected, rel=0.06)
+    square = choose_knots(rng.uniform(0, 100, n), rng.uniform(0, 100, n), FitOptions())
+    assert square.h[0] == pytest.approx(1.5 * np.sqrt(1e4 / n), rel=0.06)  # spans: 3 fewer, as on grids
