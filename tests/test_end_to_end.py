@@ -1,4 +1,5 @@
-"""The whole job from the command line, judged by the design card's own checker (../shared/tools/check_outdir.py)."""
+"""The whole job from the command line, judged by the project's own checker (``freeseg check``; .ci/run also
+runs the design card's ../shared/tools/check_outdir.py on a sample and requires both to agree)."""
 
 from __future__ import annotations
 
@@ -13,20 +14,22 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CHECKER = ROOT.parent / "shared" / "tools" / "check_outdir.py"
 SAMPLES = ROOT / "models" / "samples"
 
 
 def _freeseg(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "freeseg_cad.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=900)
+    return subprocess.run(
+        [sys.executable, "-m", "freeseg_cad.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=900,
+    )
 
 
-def _check(kind, outdir, *extra):
-    if not CHECKER.exists():
-        pytest.skip(f"{CHECKER} is not beside this checkout")
-    r = subprocess.run([sys.executable, str(CHECKER), kind, str(outdir), *map(str, extra)], capture_output=True,
-                       text=True, timeout=600)
+def _check(outdir, *extra):
+    """``freeseg check OUTDIR [...]``: (exit code, its output)."""
+    r = _freeseg("check", outdir, *extra)
     return r.returncode, (r.stdout + r.stderr).strip()
 
 
@@ -36,7 +39,9 @@ def small_run(tmp_path_factory):
     minutes of tool paths, is the benchmark's and the README's)."""
     d = tmp_path_factory.mktemp("e2e")
     cloud, truth = d / "bumps40.txt", d / "bumps40_truth.npz"
-    r = _freeseg("workpiece", "bumps", "-o", cloud, "--size-mm", 40, "--pitch-mm", 0.4, "--seed", 3, "--truth", truth)
+    r = _freeseg(
+        "workpiece", "bumps", "-o", cloud, "--size-mm", 40, "--pitch-mm", 0.4, "--seed", 3, "--truth", truth
+    )
     assert r.returncode == 0, r.stderr
     out = d / "out"
     r = _freeseg("segment", cloud, "-o", out)
@@ -57,8 +62,15 @@ def test_outdir_layout_and_manifest(small_run):
     for reg in m["regions"]:
         assert (out / reg["step"]).is_file()
         assert reg["kind"] in ("convex", "concave", "saddle")
-        assert set(reg["cam"]) >= {"tool_type", "tool_diameter_mm", "spindle_rpm", "feed_mm_min", "stepover_mm",
-                                   "scallop_height_mm", "depth_of_cut_mm"}
+        assert set(reg["cam"]) >= {
+            "tool_type",
+            "tool_diameter_mm",
+            "spindle_rpm",
+            "feed_mm_min",
+            "stepover_mm",
+            "scallop_height_mm",
+            "depth_of_cut_mm",
+        }
         # every region gets a path: a sliver narrower than the step-over between two passes gets one through
         # its middle (docs/cam.md, "Slivers")
         assert reg["toolpath"]["length_mm"] > 0 and reg["toolpath"]["cutting_mm"] > 0, reg["id"]
@@ -78,14 +90,13 @@ def test_points_csv_rows_are_the_input_in_order(small_run):
     assert np.abs(xyz - pts).max() < 1e-9
 
 
-@pytest.mark.parametrize("check", ["invariants", "metadata", "cam"])
-def test_design_card_checker(small_run, check):
-    _, truth, out = small_run
-    extra = [truth] if check == "cam" else []
-    if check == "cam":
-        extra.append("min_time_reduction=0.15")
-    rc, msg = _check(check, out, *extra)
+def test_the_project_checker_passes_it(small_run):
+    """Tiling, areas, STEP validity, names, colours and attributes read back, points.csv, sheet, cam."""
+    _, _, out = small_run
+    rc, msg = _check(out)
     assert rc == 0, msg
+    for name in ("regions: ok", "tiling: ok", "assembly: ok", "cam: ok"):
+        assert name in msg, msg
 
 
 def test_classification_of_the_shipped_paper_sample(tmp_path):
@@ -93,18 +104,34 @@ def test_classification_of_the_shipped_paper_sample(tmp_path):
     out = tmp_path / "paper"
     r = _freeseg("segment", SAMPLES / "paper_1mm.txt", "-o", out, "--no-toolpaths", "--no-report", "--quiet")
     assert r.returncode == 0, r.stderr
-    rc, msg = _check("classify", out, SAMPLES / "paper_1mm_truth.npz")
-    assert rc == 0, msg
-    rc, msg = _check("invariants", out)
+    rc, msg = _check(out, "--truth", SAMPLES / "paper_1mm_truth.npz")
     assert rc == 0, msg
 
 
 def test_no_toolpaths_and_refusal_of_a_non_empty_outdir(tmp_path):
     out = tmp_path / "o"
-    code = ("import sys\nfrom freeseg_cad.cli import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n"
-            "    assert not e.code, e.code\nprint('cadquery imported:', 'cadquery' in sys.modules)")
-    r = subprocess.run([sys.executable, "-c", code, "segment", str(SAMPLES / "bumps_1mm.txt"), "-o", str(out),
-                        "--no-toolpaths", "--no-report", "--quiet"], capture_output=True, text=True, timeout=900)
+    code = (
+        "import sys\nfrom freeseg_cad.cli import main\ntry:\n    main(sys.argv[1:])\n"
+        "except SystemExit as e:\n"
+        "    assert not e.code, e.code\nprint('cadquery imported:', 'cadquery' in sys.modules)"
+    )
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            code,
+            "segment",
+            str(SAMPLES / "bumps_1mm.txt"),
+            "-o",
+            str(out),
+            "--no-toolpaths",
+            "--no-report",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert r.returncode == 0, r.stderr
     # nothing from the kernel on stdout (OpenCascade's STEP statistics are silenced), and no cadquery
     # import on the command line's path (~1.5 s)
