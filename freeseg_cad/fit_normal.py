@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .fit_spline import CUBIC, PENALTY_ORDER, KnotGrid
+from .fit_spline import CUBIC, PENALTY_ORDER, KnotGrid, local_basis
 
-__all__ = ["NormalEquations", "normal_equations", "supported", "reference_gram", "RestrictedPenalty",
+__all__ = ["NormalEquations", "normal_equations", "supported", "marginal_gram", "RestrictedPenalty",
            "PenalisedSolver"]
 
 #: b_a(s) b_b(s) = sum_p _PRODUCTS[p, a, b] s^p
@@ -33,7 +33,7 @@ _PRODUCTS = np.stack([[np.convolve(CUBIC[a], CUBIC[b]) for b in range(4)] for a 
 _PRODUCTS = _PRODUCTS.transpose(2, 0, 1)
 #: a cell's 16 x 16 block from its 49 moments: L[a, b, c, d] = sum_pq U[p, a, b] U[q, c, d] m[p, q]
 _U16 = _PRODUCTS.reshape(7, 16)
-STRIP_WIDTH = 8  # coefficients of the exactly solved strip along the inner boundary of the active set
+STRIP_WIDTH = 12  # coefficients of the exactly solved strip along the inner boundary of the active set
 
 
 @dataclass(frozen=True)
@@ -98,6 +98,23 @@ def _stencil_csr(S: np.ndarray, pattern=None):
     return sp.csr_matrix((vals, cols, indptr), shape=(m0 * m1,) * 2)
 
 
+def _rhs(grid: KnotGrid, cid, sp_, tp, z) -> np.ndarray:
+    """``B^T z`` (m0, m1) from the points' cells ``cid`` and powers of their local coordinates."""
+    sx, sy = grid.spans
+    nc = sx * sy
+    zmom = np.empty((16, nc))
+    for p in range(4):
+        zs = z * sp_[p]
+        for q in range(4):
+            zmom[4 * p + q] = np.bincount(cid, zs * tp[q], minlength=nc)
+    Bz = np.einsum("ap,cq,pqn->acn", CUBIC, CUBIC, zmom.reshape(4, 4, nc)).reshape(4, 4, sx, sy)
+    rhs = np.zeros(grid.shape)
+    for a in range(4):
+        for c in range(4):
+            rhs[a : a + sx, c : c + sy] += Bz[a, c]
+    return rhs
+
+
 def normal_equations(grid: KnotGrid, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> NormalEquations:
     """The exact normal equations of the points ``(x, y, z)`` (n,) each, mm, on ``grid``."""
     sx, sy = grid.spans
@@ -114,11 +131,6 @@ def normal_equations(grid: KnotGrid, x: np.ndarray, y: np.ndarray, z: np.ndarray
     for p in range(7):
         for q in range(7):
             mom[7 * p + q] = np.bincount(cid, sp_[p] * tp[q], minlength=nc)
-    zmom = np.empty((16, nc))
-    for p in range(4):
-        zs = z * sp_[p]
-        for q in range(4):
-            zmom[4 * p + q] = np.bincount(cid, zs * tp[q], minlength=nc)
     T = np.tensordot(_U16, mom.reshape(7, 7, nc), axes=(0, 1))  # (16 [c, d], 7 [p], nc)
     L = np.einsum("pj,kpn->jkn", _U16, T, optimize=True).reshape(4, 4, 4, 4, sx, sy)
     m0, m1 = grid.shape
@@ -128,11 +140,7 @@ def normal_equations(grid: KnotGrid, x: np.ndarray, y: np.ndarray, z: np.ndarray
             for c in range(4):
                 for d in range(4):
                     Gs[b - a + 3, d - c + 3, a : a + sx, c : c + sy] += L[a, b, c, d]
-    Bz = np.einsum("ap,cq,pqn->acn", CUBIC, CUBIC, zmom.reshape(4, 4, nc)).reshape(4, 4, sx, sy)
-    rhs = np.zeros((m0, m1))
-    for a in range(4):
-        for c in range(4):
-            rhs[a : a + sx, c : c + sy] += Bz[a, c]
+    rhs = _rhs(grid, cid, sp_, tp, z)
     counts = np.rint(mom[0]).astype(np.int64).reshape(sx, sy)
     return NormalEquations(grid, counts, Gs, rhs, float(z @ z), len(z))
 
@@ -390,12 +398,18 @@ class PenalisedSolver:
         self.iterations.append(its)
         return X
 
-def reference_gram(grid: KnotGrid, axis: int, weight: float) -> np.ndarray:
-    """``weight · ∫ b_a b_b dx`` over the axis' domain: the Gram of samples of uniform density along
-    it (``weight`` samples per mm), (m, m), half bandwidth 3."""
-    spans, h = grid.spans[axis], grid.h[axis]
-    local = h * (_PRODUCTS / np.arange(1, 8)[:, None, None]).sum(axis=0)
-    G = np.zeros((spans + 3, spans + 3))
-    for i in range(spans):
-        G[i : i + 4, i : i + 4] += local
-    return weight * G
+def marginal_gram(grid: KnotGrid, c: np.ndarray, axis: int, weights: np.ndarray) -> np.ndarray:
+    """``sum_i w_i b(c_i) b(c_i)^T`` of one axis' basis at the samples' coordinates ``c`` (n,) mm with
+    weights ``w`` (n,): (m, m), half bandwidth 3."""
+    i, s = grid.locate(c, axis)
+    b = local_basis(s)
+    m = grid.spans[axis] + 3
+    G = np.zeros((m, m))
+    for a in range(4):
+        for d in range(a, 4):
+            v = np.bincount(i + a, weights * b[a] * b[d], minlength=m)[: m - d + a]
+            idx = np.arange(m - (d - a))
+            G[idx, idx + d - a] += v
+            if d != a:
+                G[idx + d - a, idx] += v
+    return G

@@ -24,8 +24,8 @@ from .fit_normal import (
     NormalEquations,
     PenalisedSolver,
     RestrictedPenalty,
+    marginal_gram,
     normal_equations,
-    reference_gram,
     supported,
 )
 from .fit_spline import (
@@ -55,6 +55,7 @@ SCAN_TOL = 1e-6  # relative residual of the GCV scan's solves (the RSS error is 
 FIT_TOL = 1e-10  # relative residual of the fits kept
 MIN_SPAN_POINTS = 0.5  # a knot cell holds on average at least this many points ...
 KNOT_GROWTH = 1.25  # ... else the spans across the empty rows grow by this factor, and again
+EMPTY_SHARE = 0.01  # empty cells inside the part allowed beyond random sampling's (the outline's edge)
 
 
 # -- knots ---------------------------------------------------------------------------------------
@@ -96,7 +97,7 @@ def choose_knots(x: np.ndarray, y: np.ndarray, opts: FitOptions) -> KnotGrid:
         counts = g.counts(x, y)
         inside = _measured_cells(counts)
         empty = inside & (counts == 0)
-        if empty.sum() <= _poisson_empty(counts[inside]) * inside.sum() * 2 + 1:
+        if empty.sum() <= max(2 * _poisson_empty(counts[inside]), EMPTY_SHARE) * inside.sum():
             break
         along_x = (empty[1:, :] & empty[:-1, :]).sum()  # empty neighbours along x: an empty row
         along_y = (empty[:, 1:] & empty[:, :-1]).sum()
@@ -115,6 +116,20 @@ def _poisson_empty(counts: np.ndarray) -> float:
 
 
 # -- the model -----------------------------------------------------------------------------------
+def _reference_grams(grid: KnotGrid, x, y, inside: np.ndarray, per_cell: float):
+    """The axis Grams of the uniform-density model: each axis' samples, each weighted by one over
+    the measured cells of its column (row), so a round part's chords count alike while a line scan's
+    rows stay rows; scaled so that their Kronecker product is ``B^T B`` for samples of the part's
+    mean density (``per_cell`` samples a knot cell)."""
+    i, _ = grid.locate(x, 0)
+    j, _ = grid.locate(y, 1)
+    cols, rows = np.maximum(inside.sum(axis=1), 1), np.maximum(inside.sum(axis=0), 1)
+    gx = marginal_gram(grid, x, 0, 1.0 / cols[i])
+    gy = marginal_gram(grid, y, 1, 1.0 / rows[j])
+    scale = 1.0 / np.sqrt(max(per_cell, 1e-300))
+    return gx * scale, gy * scale
+
+
 @dataclass
 class _Model:
     """The normal equations of the points used, the penalty, the solver and the uniform-density
@@ -135,7 +150,7 @@ class _Model:
         inside = _measured_cells(eqs.counts)
         cell = grid.h[0] * grid.h[1]
         rho = len(x) / max(inside.sum() * cell, cell)  # points per mm² where the part is measured
-        gx, gy = reference_gram(grid, 0, np.sqrt(rho)), reference_gram(grid, 1, np.sqrt(rho))
+        gx, gy = _reference_grams(grid, x, y, inside, rho * cell)
         ax, ay = AxisSmoother(gx), AxisSmoother(gy)
         solver = PenalisedSolver(eqs, RestrictedPenalty(gx, gy, supported(inside)), (ax.scale, ay.scale))
         dens = np.pad(eqs.counts / (rho * cell), ((2, 1), (2, 1)), mode="edge")
