@@ -9,7 +9,6 @@ import numpy as np
 from .fit_spline import (
     ADAPT_EVAL_MAX,
     ADAPT_FACTORS,
-    EM_RELAX,
     SCREEN_SMOOTHING,
     AxisSmoother,
     KnotGrid,
@@ -55,89 +54,56 @@ def _adapt_grid(Zh, ax, ay, ku, kv, mus, sigma):
 
 
 
-def fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None):
+def fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None) -> Solved | None:
+    """The sandwich smoother on a complete grid: GCV over a 2D grid of (μx, μy), then the local
+    adaptation.
+
+    Returns None when the screening finds probe misfires: :func:`fit_surface` then fits the other
+    points with the scattered solver on the same knots, which is exact for the points present. (Filling
+    the misfires' nodes from the fit and refitting, EM, was not: GCV on the filled grid counted the
+    filled nodes as samples the fit explained perfectly and chose ever lighter smoothing, until a
+    complete grid with three misfires gave a surface with absurd poles.)
+    """
     nx, ny = grid.shape
     ku = knots_for(grid.x[0], grid.x[-1], spans_for(nx, opts))
     kv = knots_for(grid.y[0], grid.y[-1], spans_for(ny, opts))
     ax, ay = AxisSmoother.at(grid.x, ku), AxisSmoother.at(grid.y, kv)
     Z = np.full((nx, ny), np.nan)
     Z[grid.ix, grid.iy] = pts[:, 2]
-    have = np.isfinite(Z)
-    used = have.copy()
-    z_mean = float(np.nanmean(Z))
-    Zw = np.where(have, Z, z_mean)
-    zr = max(float(np.ptp(pts[:, 2])), 1e-3)
-    mus = [opts.smoothing, opts.smoothing]
+    Zh = ax.W.T @ Z @ ay.W
 
-    def converge(Zw, used, max_iter=400):
-        """Fit; where nodes are missing, fill them with the fit and refit (EM, over-relaxed by
-        ``EM_RELAX``: plain EM needed hundreds of sweeps to close a 3 mm hole) until stable."""
-        prev = None
-        for it in range(max_iter):
-            Zh = ax.W.T @ Zw @ ay.W
-            if opts.smoothing is None and (it < 3 or it % 5 == 0):
-                mx, my = _gcv_grid(Zw, Zh, ax, ay, int(used.sum()))
-                mus[:] = [mx * opts.smoothing_boost, my * opts.smoothing_boost]
-            sx, sy = ax.shrink(mus[0]), ay.shrink(mus[1])
-            with np.errstate(over="ignore", invalid="ignore"):
-                C = ax.T @ (sx[:, None] * Zh * sy[None, :]) @ ay.T.T
-                F = ax.B @ C @ ay.B.T
-            if used.all() and (opts.smoothing is not None or it >= 2):
-                return C, F
-            change = np.inf if prev is None else float(np.abs(F - prev).max())
-            prev = F
-            Zw = np.where(used, Z, Zw + EM_RELAX * (F - Zw)) if it >= 3 else np.where(used, Z, F)
-            if change < 1e-8 * zr and it >= 3:
-                return C, F
-        return C, F
+    def smooth(mus):
+        with np.errstate(over="ignore", invalid="ignore"):
+            C = ax.T @ (ax.shrink(mus[0])[:, None] * Zh * ay.shrink(mus[1])[None, :]) @ ay.T.T
+        return C, ax.B @ C @ ay.B.T
 
     # probe misfires first, at a fixed moderate smoothing: GCV with the spikes in would follow them
-    mus[:] = [SCREEN_SMOOTHING, SCREEN_SMOOTHING] if opts.smoothing is None else mus
-    Zh = ax.W.T @ Z @ ay.W
-    F0 = ax.B @ (ax.T @ (ax.shrink(mus[0])[:, None] * Zh * ay.shrink(mus[1])[None, :]) @ ay.T.T) @ ay.B.T
-    r = Z - F0
+    screen = SCREEN_SMOOTHING if opts.smoothing is None else opts.smoothing
+    r = Z - smooth((screen, screen))[1]
     sig = 1.4826 * np.median(np.abs(r))
-    out = _isolated_spikes(r, max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
-    thr = max(opts.outlier_sigma * sig, opts.outlier_floor_mm)
-    used &= ~out
-    mus[:] = [opts.smoothing, opts.smoothing]
-    # isolated missing nodes: the EM fill converges in a few sweeps (large holes go to the sparse solver)
-    C, F = converge(np.where(used, Z, F0), used)
-    back = out & (np.abs(Z - F) <= thr)  # a suspect the final surface explains is a point, not a misfire
-    if back.any():
-        used |= back
-        C, F = converge(np.where(used, Z, F), used)
-    mu_x, mu_y = mus
+    if _isolated_spikes(r, max(opts.outlier_sigma * sig, opts.outlier_floor_mm)).any():
+        return None
+    if opts.smoothing is None:
+        mx, my = _gcv_grid(Z, Zh, ax, ay, Z.size)
+        mus = (mx * opts.smoothing_boost, my * opts.smoothing_boost)
+    else:
+        mus = (opts.smoothing, opts.smoothing)
+    C, F = smooth(mus)
     extra = {}
     if opts.smoothing is None and opts.adaptive:
-        Zw = np.where(used, Z, F)
-        n_used = int(used.sum())
-        tr = float(ax.shrink(mu_x).sum() * ay.shrink(mu_y).sum())
-        sigma = float(np.sqrt(np.sum((Z - F)[used] ** 2) / max(n_used - tr, 1.0)))
-        C, ch = _adapt_grid(ax.W.T @ Zw @ ay.W, ax, ay, ku, kv, (mu_x, mu_y), sigma)
+        tr = float(ax.shrink(mus[0]).sum() * ay.shrink(mus[1]).sum())
+        sigma = float(np.sqrt(np.sum((Z - F) ** 2) / max(Z.size - tr, 1.0)))
+        C, ch = _adapt_grid(Zh, ax, ay, ku, kv, mus, sigma)
         F = ax.B @ C @ ay.B.T
-        extra["adaptive_smoothing"] = adapt_report(ch, (mu_x, mu_y))
-    outliers = np.zeros(0, dtype=np.int64)
-    node_out = have & ~used
-    if node_out.any():
-        lookup = np.full((nx, ny), -1, dtype=np.int64)
-        lookup[grid.ix, grid.iy] = np.arange(len(pts))
-        outliers = np.sort(lookup[node_out])
-    surf = clamped_surface(ku, kv, C)
-    z_fit = F[grid.ix, grid.iy]
-    # between samples: cell centres against the bilinear mean of the four corners present
+        extra["adaptive_smoothing"] = adapt_report(ch, mus)
+    # between samples: cell centres against the bilinear mean of the four corners
     cx = 0.5 * (grid.x[:-1] + grid.x[1:])
     cy = 0.5 * (grid.y[:-1] + grid.y[1:])
     Fc = basis_matrix(ku, 3, cx) @ C @ basis_matrix(kv, 3, cy).T
-    Zc = np.where(used, Z, np.nan)
-    corners = np.stack([Zc[:-1, :-1], Zc[1:, :-1], Zc[:-1, 1:], Zc[1:, 1:]])
-    ok = np.isfinite(corners).all(axis=0)
-    between = np.abs(Fc - corners.mean(axis=0))[ok]
-    layout = "grid" if have.all() else "grid_with_holes"
+    between = float(np.abs(Fc - 0.25 * (Z[:-1, :-1] + Z[1:, :-1] + Z[:-1, 1:] + Z[1:, 1:])).max())
     kg = KnotGrid((grid.x[0], grid.y[0]), (grid.x[-1], grid.y[-1]), (len(ku) - 7, len(kv) - 7))
-    spline = UniformSpline(kg, C)
-    return Solved(surf, spline, z_fit, outliers, float(between.max()) if between.size else 0.0, layout,
-                  (mu_x, mu_y), extra)
+    return Solved(clamped_surface(ku, kv, C), UniformSpline(kg, C), F[grid.ix, grid.iy],
+                  np.zeros(0, dtype=np.int64), between, "grid", mus, extra)
 
 
 def _isolated_spikes(r: np.ndarray, thr: float) -> np.ndarray:
