@@ -8,15 +8,15 @@ unpenalised):
   ``B_x``, ``B_y`` the axis basis matrices, the coefficients are
   ``(G_x + λ_x P_x)^-1 B_x^T Z B_y (G_y + λ_y P_y)^-1``. Diagonalising each axis once makes
   generalised cross-validation (GCV) over a 2D grid of ``(λ_x, λ_y)`` cost almost nothing, so the
-  smoothing is chosen from the data (noise-aware: it never interpolates noise). Missing nodes
-  (holes) and outliers are filled by the current fit and refitted (EM), which converges to the
-  penalised fit of the points that are there.
+  smoothing is chosen from the data (noise-aware: it never interpolates noise). A grid with missing
+  nodes (holes) or probe misfires goes to the scattered solver on the same knots.
 * **scattered** (and jittered grids, grids with holes or misfires): the same penalty, the points
   entering only through the exact normal equations on the knot grid (49 + 16 moments per knot cell,
   one pass over the points), solved by preconditioned conjugate gradients whose preconditioner is
-  the grid solver's system for samples of uniform density; λ by GCV with the residuals of those
-  solves and the uniform-density model's trace. Coefficients no sample reaches (outside a round
-  part, in a hole) are left out and continued afterwards (:mod:`fit_scattered`, :mod:`fit_normal`).
+  the grid solver's system for a separable sample density (each axis' own); λ by GCV with the
+  residuals of those solves and the trace of that system. Coefficients no sample reaches (outside
+  a round part, in a hole) are left out and continued afterwards (:mod:`fit_scattered`,
+  :mod:`fit_normal`).
 
 Both then adapt the smoothing locally (:mod:`fit_grid`, :mod:`fit_scattered`): fits at
 a tenth of the GCV smoothing up to 10^4 times it, and at each place the heaviest one whose second
@@ -36,12 +36,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import FitError, InputError
+from .fit_checks import estimate_noise, fit_notices, height_step
 from .fit_grid import fit_grid
 from .fit_scattered import fit_scattered
 from .fit_spline import UniformSpline
 from .surface import BSplineSurface
 
-__all__ = ["FitOptions", "FitResult", "fit_surface", "detect_grid", "GridLayout"]
+__all__ = ["FitOptions", "FitResult", "fit_surface", "fit_notices", "detect_grid", "GridLayout"]
 
 
 @dataclass(frozen=True)
@@ -122,6 +123,11 @@ class FitResult:
     spline : UniformSpline or None
         The same surface on its uniform, unclamped knots (what the solvers fit): evaluates at many
         points faster than the clamped form (:meth:`sample_derivatives`).
+    noise_mm : float
+        The measurement noise the samples show about their local shape, independently of the fit
+        (:func:`freeseg_cad.fit_checks.estimate_noise`), mm.
+    height_step_mm : float
+        The step of quantised heights, 0 when they are not (:func:`freeseg_cad.fit_checks.height_step`).
     """
 
     surface: BSplineSurface
@@ -136,6 +142,8 @@ class FitResult:
     extra: dict = field(default_factory=dict)
     grid: GridLayout | None = None
     spline: UniformSpline | None = None
+    noise_mm: float = 0.0
+    height_step_mm: float = 0.0
 
     def sample_derivatives(self) -> dict:
         """``fx, fy`` and ``fxx, fxy, fyy`` (1/mm) of the surface at every point's (u, v), (n,) each:
@@ -167,6 +175,8 @@ class FitResult:
             "smoothing": list(self.smoothing),
             "outliers": int(self.outliers.size),
             "outlier_indices": [int(i) for i in self.outliers[:100]],
+            "noise_mm": self.noise_mm,
+            "height_step_mm": self.height_step_mm,
             **self.extra,
         }
 
@@ -274,5 +284,7 @@ def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progre
         extra=done.extra,
         grid=grid,
         spline=done.spline,
+        noise_mm=estimate_noise(pts[used, :2], pts[used, 2], done.spline.grid),
+        height_step_mm=height_step(pts[:, 2]),
     )
 
