@@ -9,12 +9,13 @@ one pass of ``np.bincount`` each, exact (no binning error), whatever the number 
 The penalised system ``(B^T B + Q(λ)) c = B^T z``, with the sandwich penalty ``Q`` of the grid
 solver (``λx Px⊗Gy + λy Gx⊗Py + λx λy Px⊗Py``, ``G`` the axis reference Grams), is solved by
 preconditioned conjugate gradients (:class:`PenalisedSolver`). The preconditioner is the same
-system for samples of uniform density, ``(Gx + λx Px) ⊗ (Gy + λy Py)``: two banded Cholesky solves
-per axis, diagonally rescaled to the actual data weight. Where the cloud leaves part of its box
-empty (a round part, an L, holes), the coefficients no sample reaches are left out, the penalty keeps
-only the differences among the others (as at the box's edges), and a strip of coefficients along
-that inner boundary, where the uniform model is wrong, is solved exactly (sparse LU) beside it
-(additive Schwarz).
+system for a separable sample density, ``(Gx + λx Px) ⊗ (Gy + λy Py)``: one banded Cholesky solve
+per axis (exact for a complete grid, nearly so for a line scan or random samples). Where the cloud
+leaves part of its box empty (a round part, an L, holes), the coefficients no sample reaches are
+left out, the penalty keeps only the differences among the others (as at the box's edges), and a
+strip of coefficients along that inner boundary, where the separable model is wrong, is solved
+exactly (sparse LU) beside it (additive Schwarz). Several smoothings are solved at once (block
+conjugate gradients sharing the matrix products).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ _PRODUCTS = np.stack([[np.convolve(CUBIC[a], CUBIC[b]) for b in range(4)] for a 
 _PRODUCTS = _PRODUCTS.transpose(2, 0, 1)
 #: a cell's 16 x 16 block from its 49 moments: L[a, b, c, d] = sum_pq U[p, a, b] U[q, c, d] m[p, q]
 _U16 = _PRODUCTS.reshape(7, 16)
-STRIP_WIDTH = 12  # coefficients of the exactly solved strip along the inner boundary of the active set
+STRIP_WIDTH = 20  # coefficients of the exactly solved strip along the inner boundary of the active set
 
 
 @dataclass(frozen=True)
@@ -306,7 +307,7 @@ class PenalisedSolver:
         return self._factors(mu)[0]
 
     def _factors(self, mu: tuple[float, float]):
-        """The system matrix, banded Cholesky factors of both axes of the uniform-density system and
+        """The system matrix, banded Cholesky factors of both axes of the separable-density system and
         the strip's LU, for one μ (cached)."""
         key = (float(mu[0]), float(mu[1]))
         if key in self._cache:

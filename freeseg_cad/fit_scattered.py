@@ -4,9 +4,10 @@ The points enter through the exact normal equations on the knot grid (:mod:`free
 49 + 16 moments per knot cell, one pass over the points. Everything after that costs as much for 1e6
 points as for 1e4: the penalised systems are solved by preconditioned conjugate gradients (a few tens
 of iterations, several smoothings at once), GCV takes its residuals from those solves and its trace
-from the uniform-density model (exact for it, within a few per cent of a stochastic estimate on the
-patterns of the tests), and the standard deviations of the locally adapted smoothing come from that
-model too, scaled by the local sample density.
+from the separable-density model of the preconditioner (each axis' own sample density over the
+measured part: exact for complete grids and line scans, within a few per cent of a stochastic estimate
+on rings and random samples), and the standard deviations of the locally adapted smoothing come
+from that model too, scaled by the local sample density.
 
 Knots: one span per ~1.5 sample spacings where the part is measured (the measured area, not the box,
 sets the spacing), coarser across a line scan whose lines are farther apart than that, so that every
@@ -31,6 +32,7 @@ from .fit_normal import (
 from .fit_spline import (
     ADAPT_EVAL_MAX,
     ADAPT_FACTORS,
+    PENALTY_ORDER,
     SCATTER_SPACING,
     SCREEN_SMOOTHING,
     AxisSmoother,
@@ -53,8 +55,8 @@ if TYPE_CHECKING:
 GCV_LOG_RANGE = (-3.0, 6.0)  # decades of the relative smoothing scanned by GCV
 SCAN_TOL = 1e-6  # relative residual of the GCV scan's solves (the RSS error is of its square)
 FIT_TOL = 1e-10  # relative residual of the fits kept
-MIN_SPAN_POINTS = 0.5  # a knot cell holds on average at least this many points ...
-KNOT_GROWTH = 1.25  # ... else the spans across the empty rows grow by this factor, and again
+MIN_SPAN_POINTS = 0.5  # floor of the mean count in the empty-cell share of random sampling
+KNOT_GROWTH = 1.25  # the spans across rows of empty knot cells grow by this factor, and again
 EMPTY_SHARE = 0.01  # empty cells inside the part allowed beyond random sampling's (the outline's edge)
 
 
@@ -117,10 +119,11 @@ def _poisson_empty(counts: np.ndarray) -> float:
 
 # -- the model -----------------------------------------------------------------------------------
 def _reference_grams(grid: KnotGrid, x, y, inside: np.ndarray, per_cell: float):
-    """The axis Grams of the uniform-density model: each axis' samples, each weighted by one over
+    """The axis Grams of the separable-density model: each axis' samples, each weighted by one over
     the measured cells of its column (row), so a round part's chords count alike while a line scan's
     rows stay rows; scaled so that their Kronecker product is ``B^T B`` for samples of the part's
-    mean density (``per_cell`` samples a knot cell)."""
+    mean density (``per_cell`` samples a knot cell). They enter the penalty (as the grid's axis Grams
+    do on a grid) and the preconditioner."""
     i, _ = grid.locate(x, 0)
     j, _ = grid.locate(y, 1)
     cols, rows = np.maximum(inside.sum(axis=1), 1), np.maximum(inside.sum(axis=0), 1)
@@ -132,7 +135,7 @@ def _reference_grams(grid: KnotGrid, x, y, inside: np.ndarray, per_cell: float):
 
 @dataclass
 class _Model:
-    """The normal equations of the points used, the penalty, the solver and the uniform-density
+    """The normal equations of the points used, the penalty, the solver and the separable-density
     model (axis smoothers) that gives GCV's trace and the standard deviations."""
 
     eqs: NormalEquations
@@ -144,7 +147,7 @@ class _Model:
 
     @classmethod
     def build(cls, grid: KnotGrid, x, y, z) -> _Model:
-        from scipy.ndimage import gaussian_filter
+        from scipy.ndimage import binary_dilation, gaussian_filter
 
         eqs = normal_equations(grid, x, y, z)
         inside = _measured_cells(eqs.counts)
@@ -152,7 +155,10 @@ class _Model:
         rho = len(x) / max(inside.sum() * cell, cell)  # points per mm² where the part is measured
         gx, gy = _reference_grams(grid, x, y, inside, rho * cell)
         ax, ay = AxisSmoother(gx), AxisSmoother(gy)
-        solver = PenalisedSolver(eqs, RestrictedPenalty(gx, gy, supported(inside)), (ax.scale, ay.scale))
+        active = supported(inside)
+        if not active.all():  # the penalty reaches past the samples' last coefficients, as inside a box
+            active = binary_dilation(active, iterations=PENALTY_ORDER)
+        solver = PenalisedSolver(eqs, RestrictedPenalty(gx, gy, active), (ax.scale, ay.scale))
         dens = np.pad(eqs.counts / (rho * cell), ((2, 1), (2, 1)), mode="edge")
         dens = gaussian_filter(dens, 1.5, mode="nearest")  # about a basis function's support
         return cls(eqs, ax, ay, solver, inside, dens)
@@ -171,8 +177,8 @@ class _Model:
         return np.maximum(rss, 0.0)
 
     def trace(self, mu: tuple[float, float]) -> float:
-        """Effective degrees of freedom at ``mu``: those of the uniform-density model over the measured
-        fraction of the box."""
+        """Effective degrees of freedom at ``mu``: those of the separable-density model over the
+        measured fraction of the box."""
         return float(self.inside.mean() * self.ax.shrink(mu[0]).sum() * self.ay.shrink(mu[1]).sum())
 
 
@@ -212,7 +218,7 @@ def _gcv(model: _Model) -> tuple[float, dict]:
 
 def _sd_model(model: _Model, mus: list, Ex: list, Ey: list, sigma: float, step: int) -> np.ndarray:
     """Standard deviations (k, 3, ex, ey) of fxx, fxy, fyy at the evaluation points for each μ:
-    exact for the uniform-density model (separable, as on a grid), times ``1 / sqrt(local density)``."""
+    exact for the separable-density model (as on a grid), times ``1 / sqrt(local density)``."""
     dens = model.density[::step, ::step][: Ex[0].shape[0], : Ey[0].shape[0]]
     scale = sigma / np.sqrt(np.maximum(dens, 1e-6))
     EX = [(E @ model.ax.T) ** 2 for E in Ex]
@@ -236,8 +242,13 @@ def _adapt(model: _Model, mu: float, x0: np.ndarray | None):
     ku, kv = grid.knots(0), grid.knots(1)
     Ex = [basis_matrix(ku, 3, coef_centres(ku, m0, step), d) for d in range(3)]
     Ey = [basis_matrix(kv, 3, coef_centres(kv, m1, step), d) for d in range(3)]
-    mus = [(mu * f, mu * f) for f in ADAPT_FACTORS]
-    Cs = model.solve(mus, x0=x0)
+    # past the heaviest smoothing GCV looked at, the fits hardly change (the penalty's null space
+    # is reached): candidates there are that one
+    top = 10.0 ** GCV_LOG_RANGE[1]
+    mus = [(min(mu * f, top), min(mu * f, top)) for f in ADAPT_FACTORS]
+    uniq = sorted(set(mus))
+    Cu = model.solve(uniq, x0=None if x0 is None else x0[[mus.index(m) for m in uniq]])
+    Cs = np.stack([Cu[uniq.index(m)] for m in mus])
     k1 = int(np.argmin(np.abs(np.log(ADAPT_FACTORS))))  # the GCV smoothing itself
     sigma = float(np.sqrt(model.rss(Cs[k1 : k1 + 1])[0] / max(model.eqs.n - model.trace(mus[k1]), 1.0)))
     est = np.stack([np.stack([Ex[a] @ C @ Ey[b].T for a, b in ((2, 0), (1, 1), (0, 2))]) for C in Cs])
