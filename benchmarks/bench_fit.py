@@ -4,6 +4,7 @@ and the kinds against the exact ones; optionally the cold CLI (`freeseg segment 
     python benchmarks/bench_fit.py                      # scattered 1e4, 1e5, 1e6 and the 1e6 grid
     python benchmarks/bench_fit.py --sizes s1e5,g1e6    # s: scattered, g: grid
     python benchmarks/bench_fit.py --sizes s1e5 --cli   # and `freeseg segment CLOUD --no-toolpaths`
+                                                        # (--cli-outline box: the bounding box)
     python benchmarks/bench_fit.py --repeat 2           # each size twice (the host's load varies)
 
 Each size runs in its own process (its peak memory, ru_maxrss, is its own), on the `paper` workpiece with
@@ -96,6 +97,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="s1e4,s1e5,s1e6,g1e6")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--cli", action="store_true", help="also time `freeseg segment CLOUD --no-toolpaths`")
+    ap.add_argument("--cli-outline", default="data", choices=("data", "box"), help="the CLI's --outline")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     ap.add_argument("--workdir", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -115,7 +117,8 @@ def main() -> None:
                 if a.cli:
                     cloud = os.path.join(wd, f"{kind}_{n}.txt")
                     cli = [sys.executable, "-m", "freeseg_cad.cli", "segment", cloud,
-                           "-o", os.path.join(wd, f"cli_{kind}_{n}_{len(rows)}"), "--quiet", "--no-toolpaths"]
+                           "-o", os.path.join(wd, f"cli_{kind}_{n}_{len(rows)}"), "--quiet", "--no-toolpaths",
+                           "--outline", a.cli_outline]
                     t0 = time.perf_counter()
                     subprocess.run(cli, check=True)
                     row["cli_s"] = time.perf_counter() - t0

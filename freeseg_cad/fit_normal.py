@@ -133,7 +133,7 @@ def normal_equations(grid: KnotGrid, x: np.ndarray, y: np.ndarray, z: np.ndarray
         for q in range(7):
             mom[7 * p + q] = np.bincount(cid, sp_[p] * tp[q], minlength=nc)
     T = np.tensordot(_U16, mom.reshape(7, 7, nc), axes=(0, 1))  # (16 [c, d], 7 [p], nc)
-    L = np.einsum("pj,kpn->jkn", _U16, T, optimize=True).reshape(4, 4, 4, 4, sx, sy)
+    L = np.matmul(_U16.T[None], T).transpose(1, 0, 2).reshape(4, 4, 4, 4, sx, sy)  # [a, b, c, d, i, j]
     m0, m1 = grid.shape
     Gs = np.zeros((7, 7, m0, m1))
     for a in range(4):

@@ -54,6 +54,7 @@ if TYPE_CHECKING:
 
 GCV_LOG_RANGE = (-3.0, 6.0)  # decades of the relative smoothing scanned by GCV
 SCAN_TOL = 1e-6  # relative residual of the GCV scan's solves (the RSS error is of its square)
+ADAPT_TOL = 1e-8  # ... of the locally adapted candidates (curvature errors ~1e-7 /mm)
 FIT_TOL = 1e-10  # relative residual of the fits kept
 MIN_SPAN_POINTS = 0.5  # floor of the mean count in the empty-cell share of random sampling
 KNOT_GROWTH = 1.25  # the spans across rows of empty knot cells grow by this factor, and again
@@ -183,36 +184,42 @@ class _Model:
 
 
 def _gcv(model: _Model) -> tuple[float, dict]:
-    """The relative smoothing minimising GCV ``n RSS / (n - tr)²`` over decades of μ, heaviest first
-    (their solves converge fastest) and lighter ones, warm-started, only until GCV has risen for two
-    decades past its minimum; then a parabola through the best three in log μ."""
+    """The relative smoothing minimising GCV ``n RSS / (n - tr)²`` over decades of μ in
+    ``GCV_LOG_RANGE``: 1e4 to 1e2 first, then lighter ones (warm-started) only until GCV has risen for
+    two decades past its minimum, heavier ones only while the minimum is the heaviest yet; then a
+    parabola through the best three in log μ."""
     n = model.eqs.n
-    hi, lo = GCV_LOG_RANGE[1], GCV_LOG_RANGE[0]
-    batches = [np.arange(hi, 1.5, -1.0), np.array([1.0, 0.0]), np.array([-1.0, -2.0])]
-    batches += [np.arange(-3.0, lo - 0.5, -1.0)] if lo <= -3.0 else []
+    lo, hi = GCV_LOG_RANGE
     logs, gcv, sols = [], [], []
-    for batch in batches:
+
+    def run(batch):
+        batch = [v for v in batch if lo <= v <= hi and v not in logs]
+        if not batch:
+            return
         mus = [(10.0**v, 10.0**v) for v in batch]
-        x0 = None if not sols else np.broadcast_to(sols[-1], (len(batch),) + sols[-1].shape)
+        near = None if not sols else sols[int(np.argmin(np.abs(np.array(logs) - batch[0])))]
+        x0 = None if near is None else np.broadcast_to(near, (len(batch),) + near.shape)
         Cs = model.solve(mus, x0=x0, tol=SCAN_TOL)
-        rss = model.rss(Cs)
-        for v, C, r, mu in zip(batch, Cs, rss, mus, strict=True):
+        for v, C, r, mu in zip(batch, Cs, model.rss(Cs), mus, strict=True):
             logs.append(float(v))
             gcv.append(n * r / max(n - model.trace(mu), 1.0) ** 2)
             sols.append(C)
-        k = int(np.argmin(gcv))
-        if len(logs) - 1 - k >= 2:
-            break
-    logs_a, gcv_a = np.array(logs), np.array(gcv)
+
+    run([4.0, 3.0, 2.0])
+    while logs[int(np.argmin(gcv))] == max(logs) and max(logs) < hi:  # smoother still
+        run([max(logs) + 1.0, max(logs) + 2.0])
+    while logs[int(np.argmin(gcv))] - min(logs) < 2.0 and min(logs) > lo:  # lighter, until GCV rises
+        run([min(logs) - 1.0, min(logs) - 2.0])
+    order = np.argsort(logs)
+    logs_a, gcv_a = np.array(logs)[order], np.array(gcv)[order]
     k = int(np.argmin(gcv_a))
     best = logs_a[k]
     if 0 < k < len(logs_a) - 1:
-        a, b, c = np.log(np.maximum(gcv_a[k - 1 : k + 2], 1e-300))  # logs descend by one decade
+        a, b, c = np.log(np.maximum(gcv_a[k - 1 : k + 2], 1e-300))  # decades apart, ascending
         den = a - 2 * b + c
         if den > 0:
-            best = logs_a[k] - 0.5 * (a - c) / den
-    order = np.argsort(logs_a)
-    scan = {"log_mu": logs_a[order], "gcv": gcv_a[order], "solutions": np.stack(sols)[order]}
+            best = logs_a[k] + 0.5 * (a - c) / den
+    scan = {"log_mu": logs_a, "gcv": gcv_a, "solutions": np.stack(sols)[order]}
     return float(10.0**best), scan
 
 
@@ -247,7 +254,7 @@ def _adapt(model: _Model, mu: float, x0: np.ndarray | None):
     top = 10.0 ** GCV_LOG_RANGE[1]
     mus = [(min(mu * f, top), min(mu * f, top)) for f in ADAPT_FACTORS]
     uniq = sorted(set(mus))
-    Cu = model.solve(uniq, x0=None if x0 is None else x0[[mus.index(m) for m in uniq]])
+    Cu = model.solve(uniq, x0=None if x0 is None else x0[[mus.index(m) for m in uniq]], tol=ADAPT_TOL)
     Cs = np.stack([Cu[uniq.index(m)] for m in mus])
     k1 = int(np.argmin(np.abs(np.log(ADAPT_FACTORS))))  # the GCV smoothing itself
     sigma = float(np.sqrt(model.rss(Cs[k1 : k1 + 1])[0] / max(model.eqs.n - model.trace(mus[k1]), 1.0)))
