@@ -20,7 +20,7 @@ conjugate gradients sharing the matrix products).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,7 +61,6 @@ class NormalEquations:
     rhs: np.ndarray
     zz: float
     n: int
-    extra: dict = field(default_factory=dict)
 
 
 def supported(cells: np.ndarray) -> np.ndarray:
