@@ -8,8 +8,9 @@ unpenalised):
   ``B_x``, ``B_y`` the axis basis matrices, the coefficients are
   ``(G_x + λ_x P_x)^-1 B_x^T Z B_y (G_y + λ_y P_y)^-1``. Diagonalising each axis once makes
   generalised cross-validation (GCV) over a 2D grid of ``(λ_x, λ_y)`` cost almost nothing, so the
-  smoothing is chosen from the data (noise-aware: it never interpolates noise). A grid with missing
-  nodes (holes) or probe misfires goes to the scattered solver on the same knots.
+  smoothing is chosen from the data (noise-aware: it never interpolates noise). Probe misfires' nodes
+  are filled from the fit and refitted at GCV's smoothing (EM); a grid with missing nodes (holes) goes
+  to the scattered solver on the same knots.
 * **scattered** (and jittered grids, grids with holes or misfires): the same penalty, the points
   entering only through the exact normal equations on the knot grid (49 + 16 moments per knot cell,
   one pass over the points), solved by preconditioned conjugate gradients whose preconditioner is
@@ -242,7 +243,7 @@ def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progre
     try:
         done = None
         if grid is not None and len(pts) == grid.shape[0] * grid.shape[1]:
-            done = fit_grid(pts, grid, opts, progress)  # None when misfires are found
+            done = fit_grid(pts, grid, opts, progress)
         if done is None and grid is not None:
             layout = "grid" if len(pts) == grid.shape[0] * grid.shape[1] else "grid_with_holes"
             done = fit_scattered(pts, opts, progress, grid=grid, layout=layout)

@@ -58,6 +58,7 @@ def clamped_surface(ku, kv, C) -> BSplineSurface:
 
 SCATTER_SPACING = 1.5
 SCREEN_SMOOTHING = 1.0  # relative smoothing of the fit that screens for probe misfires
+EM_RELAX = 1.5  # over-relaxation of the grid solver's fill of misfire nodes
 ADAPT_FACTORS = 10.0 ** np.arange(-1.0, 4.01)  # candidate smoothings, relative to GCV's
 ADAPT_GAMMA = 2.0  # confidence-interval half width, standard deviations (Lepski / ICI rule)
 ADAPT_BLUR_SPANS = 3.0  # the chosen smoothing varies over about this many knot spans
