@@ -77,8 +77,14 @@ def one(kind: str, n: int, workdir: str) -> dict:
     path = os.path.join(workdir, f"{kind}_{n}.txt")
     if not os.path.exists(path):
         _cloud(kind, n, path)
+    import scipy.linalg  # noqa: F401  (imports are not the stages' cost; the cold CLI pays them once)
+    import scipy.ndimage  # noqa: F401
+    import scipy.sparse.linalg  # noqa: F401
+    import scipy.spatial  # noqa: F401
+    import threadpoolctl  # noqa: F401
+
     import freeseg_cad as fs
-    import freeseg_cad.fit_scattered  # noqa: F401  (imports are not the stages' cost)
+    import freeseg_cad.fit_scattered  # noqa: F401
 
     load0 = os.getloadavg()[0]
     c0, w0 = time.process_time(), time.perf_counter()

@@ -76,7 +76,8 @@ def supported(cells: np.ndarray) -> np.ndarray:
 def _stencil_pattern(w: int, m0: int, m1: int):
     """Where a (w, w, m0, m1) coupling stencil of reach ``r = (w - 1) / 2`` (``S[di+r, dj+r, i, j]``
     couples coefficient (i, j) to (i+di, j+dj)) lands in CSR: every in-range entry, rows in row-major
-    order, their columns sorted. Returns (in-range mask (m0, m1, w, w), column indices, indptr)."""
+    order, their columns sorted. Returns (the entries' flat indices into ``S``, column indices,
+    indptr)."""
     r = (w - 1) // 2
     d = np.arange(-r, r + 1)
     I = np.arange(m0)[:, None, None, None] + d[None, None, :, None]  # noqa: E741
@@ -84,7 +85,9 @@ def _stencil_pattern(w: int, m0: int, m1: int):
     ok = np.broadcast_to((I >= 0) & (I < m0) & (J >= 0) & (J < m1), (m0, m1, w, w))
     cols = np.broadcast_to(I * m1 + J, (m0, m1, w, w))[ok].astype(np.int32)
     indptr = np.concatenate([[0], np.cumsum(ok.reshape(m0 * m1, w * w).sum(axis=1))]).astype(np.int32)
-    return ok, cols, indptr
+    i, j, a, b = np.nonzero(ok)
+    src = ((a * w + b) * m0 + i) * m1 + j
+    return src, cols, indptr
 
 
 def _stencil_csr(S: np.ndarray, pattern=None):
@@ -93,9 +96,8 @@ def _stencil_csr(S: np.ndarray, pattern=None):
     import scipy.sparse as sp
 
     w, _, m0, m1 = S.shape
-    ok, cols, indptr = pattern or _stencil_pattern(w, m0, m1)
-    vals = np.ascontiguousarray(S.transpose(2, 3, 0, 1))[ok]
-    return sp.csr_matrix((vals, cols, indptr), shape=(m0 * m1,) * 2)
+    src, cols, indptr = pattern or _stencil_pattern(w, m0, m1)
+    return sp.csr_matrix((S.ravel()[src], cols, indptr), shape=(m0 * m1,) * 2)
 
 
 def _rhs(grid: KnotGrid, cid, sp_, tp, z) -> np.ndarray:
@@ -313,18 +315,20 @@ class PenalisedSolver:
             return self._cache[key]
         import scipy.sparse as sp
         from scipy.linalg import cholesky_banded
+        from scipy.linalg.blas import daxpy as axpy  # in place, no temporaries of the matrix's size
 
         lx, ly = self.lambdas(mu)
         g, q1, q2, q3 = self._data
         m = self.shape[0] * self.shape[1]
+        data = g.copy()
         if mu[0] == mu[1]:  # λx and λy in the ratio of the scales: two terms
             if self._q12 is None:
                 self._q12 = self.scales[0] * q1 + self.scales[1] * q2
-            data = g + mu[0] * self._q12
+            data = axpy(self._q12, data, a=mu[0])
         else:
-            data = g + lx * q1
-            data += ly * q2
-        data += (lx * ly) * q3
+            data = axpy(q1, data, a=lx)
+            data = axpy(q2, data, a=ly)
+        data = axpy(q3, data, a=lx * ly)
         A = sp.csr_matrix((data, self._indices, self._indptr), shape=(m, m))
         pen = self.pen
         cx = cholesky_banded(_banded_upper(pen.gx + lx * pen.Px.toarray(), PENALTY_ORDER), check_finite=False)

@@ -185,9 +185,10 @@ class _Model:
 
 def _gcv(model: _Model) -> tuple[float, dict]:
     """The relative smoothing minimising GCV ``n RSS / (n - tr)²`` over decades of μ in
-    ``GCV_LOG_RANGE``: 1e4 to 1e2 first, then lighter ones (warm-started) only until GCV has risen for
-    two decades past its minimum, heavier ones only while the minimum is the heaviest yet; then a
-    parabola through the best three in log μ."""
+    ``GCV_LOG_RANGE``: 1e4 to 1e2 and the misfire screen's weight first, then lighter ones
+    (warm-started) only until GCV has risen for two decades past its minimum, heavier ones only while
+    the minimum is the heaviest yet, and the decades either side of the minimum; then a parabola
+    through those three in log μ."""
     n = model.eqs.n
     lo, hi = GCV_LOG_RANGE
     logs, gcv, sols = [], [], []
@@ -205,11 +206,13 @@ def _gcv(model: _Model) -> tuple[float, dict]:
             gcv.append(n * r / max(n - model.trace(mu), 1.0) ** 2)
             sols.append(C)
 
-    run([4.0, 3.0, 2.0])
+    run([4.0, 3.0, 2.0, float(np.log10(SCREEN_SMOOTHING))])  # the last is the misfire screen's fit
     while logs[int(np.argmin(gcv))] == max(logs) and max(logs) < hi:  # smoother still
         run([max(logs) + 1.0, max(logs) + 2.0])
     while logs[int(np.argmin(gcv))] - min(logs) < 2.0 and min(logs) > lo:  # lighter, until GCV rises
         run([min(logs) - 1.0, min(logs) - 2.0])
+    best = logs[int(np.argmin(gcv))]
+    run([best - 1.0, best + 1.0])  # the neighbours of the minimum (the screen's weight may sit apart)
     order = np.argsort(logs)
     logs_a, gcv_a = np.array(logs)[order], np.array(gcv)[order]
     k = int(np.argmin(gcv_a))
@@ -353,21 +356,27 @@ def _fit_scattered(pts: np.ndarray, opts: FitOptions, grid: GridLayout | None, l
     zr = z - zp
     model = _Model.build(kg, x, y, zr)
     used = np.ones(len(z), bool)
-    # probe misfires first, at a fixed moderate smoothing (GCV with the spikes in would follow them)
+    # probe misfires, at a fixed moderate smoothing (GCV with the spikes in would follow them): that
+    # fit is one of GCV's scan, which is run again without the misfires if there are any
     screen = SCREEN_SMOOTHING if opts.smoothing is None else opts.smoothing
-    C0 = model.solve([(screen, screen)], tol=SCAN_TOL)[0]
+    scan = None if opts.smoothing is not None else _gcv(model)
+    if scan is None:
+        C0 = model.solve([(screen, screen)], tol=SCAN_TOL)[0]
+    else:
+        C0 = scan[1]["solutions"][int(np.argmin(np.abs(scan[1]["log_mu"] - np.log10(screen))))]
     r = evaluate(kg, C0, x, y) - zr
     sig = 1.4826 * np.median(np.abs(r))
     out = _isolated_points(pts[:, :2], r, max(opts.outlier_sigma * sig, opts.outlier_floor_mm))
     if out.any():
         used = ~out
         model = _Model.build(kg, x[used], y[used], zr[used])
+        scan = None if scan is None else _gcv(model)
     extra = {"knot_spacing_mm": [float(h) for h in kg.h]}
-    if opts.smoothing is not None:
+    if scan is None:
         mu = float(opts.smoothing)
         C = model.solve([(mu, mu)], x0=C0[None])[0]
     else:
-        mu, scan = _gcv(model)
+        mu, scan = scan
         near = [int(np.argmin(np.abs(scan["log_mu"] - np.log10(mu * f)))) for f in ADAPT_FACTORS]
         if opts.adaptive:
             C, ch = _adapt(model, mu, scan["solutions"][near])
