@@ -131,9 +131,12 @@ def test_holes_outliers_and_offsets_are_handled(cloud_of):
     assert fa.max_deviation_mm < 10 * NOISE
     ca = surface_curvature(fa.surface, pts[:, 0], pts[:, 1])
     cb = surface_curvature(fb.surface, shifted[:, 0], shifted[:, 1])
-    # one smoothing: the same fit to rounding; locally adapted, a rounding-level difference may tip the
-    # choice at a borderline coefficient (here near the edge), which moves H there by ~1e-6 /mm
-    assert np.abs(ca.H - cb.H).max() < 1e-5
+    # locally adapted, a rounding-level difference may tip the choice at a borderline coefficient, which
+    # moves H near it by up to ~0.2 % of its RMS; with one smoothing the fits agree to rounding (1e-5 /mm
+    # when the heights were fitted as they are rather than above their plane: the tolerance is relative)
+    assert np.abs(ca.H - cb.H).max() < 5e-3 * np.sqrt(np.mean(ca.H**2))
+    kinds = classify(ca, planar_k=1e-3) == classify(cb, planar_k=1e-3)
+    assert kinds.mean() >= 0.999
     one = FitOptions(adaptive=False)
     c1 = surface_curvature(fit_surface(pts, one).surface, pts[:, 0], pts[:, 1])
     c2 = surface_curvature(fit_surface(shifted, one).surface, shifted[:, 0], shifted[:, 1])
