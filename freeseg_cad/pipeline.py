@@ -28,7 +28,7 @@ import numpy as np
 
 from .cloud import PointCloud, read_cloud
 from .constants import KINDS
-from .curvature import Curvature, planar_curvature, surface_curvature
+from .curvature import Curvature, planar_curvature
 from .curvature import classify as classify_curvature
 from .errors import InputError
 from .fit import FitOptions, FitResult, fit_surface
@@ -255,17 +255,11 @@ def build_faces(fit_result: FitResult, segmentation):
 
 
 def _curvature_at_points(fit_result: FitResult) -> Curvature:
-    """Curvature at each point; on a grid through the separable evaluation."""
-    from .curvature import curvature_from_derivatives
+    """Curvature at each point (:func:`freeseg_cad.curvature.sample_curvature`: separable on a grid,
+    on the fit's uniform knots otherwise)."""
+    from .curvature import sample_curvature
 
-    grid = fit_result.grid  # detected once, by the fit
-    if grid is not None:
-        d = fit_result.surface.grid_derivatives(grid.x, grid.y, 2)
-        if len(grid.x) * len(grid.y) <= 1.5 * len(grid.ix):  # (nearly) full: on the grid, then gather
-            return curvature_from_derivatives(d).take(grid.ix * len(grid.y) + grid.iy)
-        sel = {k: v[grid.ix, grid.iy] for k, v in d.items() if k != "S"}
-        return curvature_from_derivatives(sel)
-    return surface_curvature(fit_result.surface, fit_result.uv[:, 0], fit_result.uv[:, 1])
+    return sample_curvature(fit_result)
 
 
 def _stage_reporter(progress):
