@@ -432,7 +432,15 @@ def segment(
         "machine": str(getattr(mach, "source", machine)),
         "outline": outline,
     }
-    notices = tuple(ol.notices if ol is not None else ()) + tuple(getattr(cam, "notices", ()))
+    from .fit import fit_notices
+    from .regions import segmentation_notices
+
+    notices = (
+        tuple(ol.notices if ol is not None else ())
+        + tuple(fit_notices(res.fit, allowance_mm=tool_lib.depth_of_cut_mm))
+        + tuple(segmentation_notices(seg))
+        + tuple(getattr(cam, "notices", ()))
+    )
     return SegmentationResult(
         res.cloud, res.fit, res.curvature, res.kinds, res.planar_k, seg, cam, opts, t, notices, pending
     )

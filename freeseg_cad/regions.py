@@ -65,7 +65,12 @@ from .locate import Locator
 from .surface import BSplineSurface
 
 __all__ = [
-    "Region", "Segmentation", "partition_surface", "build_faces", "segment_surface", "partition_areas",
+    "Region",
+    "Segmentation",
+    "partition_surface",
+    "build_faces",
+    "segment_surface",
+    "partition_areas",
     "surface_area",
 ]
 
@@ -515,9 +520,13 @@ def _clipped(lay0: _Layout, outline, sites_uv: np.ndarray) -> tuple[_Layout, Loc
     order = np.lexsort((np.round(cen[:, 0], 9), np.round(cen[:, 1], 9), kind))
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
-    part = Partition(domain=p.domain, vertices=p.vertices, edges=p.edges,
-                     edge_regions=np.where(p.edge_regions >= 0, rank[np.maximum(p.edge_regions, 0)], -1),
-                     loops=tuple(p.loops[i] for i in order))
+    part = Partition(
+        domain=p.domain,
+        vertices=p.vertices,
+        edges=p.edges,
+        edge_regions=np.where(p.edge_regions >= 0, rank[np.maximum(p.edge_regions, 0)], -1),
+        loops=tuple(p.loops[i] for i in order),
+    )
     # what each unclipped region became: one region, pieces, or nothing
     code = np.full(lay0.part.n_regions, -1, np.int64)
     pieces, display = [], np.full(lay0.part.n_regions, -1, np.int64)
@@ -671,8 +680,15 @@ def partition_surface(
 
     t = time.perf_counter()
     say("segmentation: fuzzy c-means per kind")
-    cs = cluster_kinds(uv, kinds, domain, clusters=clusters, seed=seed, cover_patches=paper,
-                       max_samples=max_samples if paper else min(max_samples, REPORT_SAMPLES))
+    cs = cluster_kinds(
+        uv,
+        kinds,
+        domain,
+        clusters=clusters,
+        seed=seed,
+        cover_patches=paper,
+        max_samples=max_samples if paper else min(max_samples, REPORT_SAMPLES),
+    )
     timings["cluster"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -688,8 +704,12 @@ def partition_surface(
     timings["locate"] = time.perf_counter() - t
     t = time.perf_counter()
     clip = outline is not None and not _is_box(outline, domain)
-    opts = {"min_region_points": min_region_points, "min_region_share": min_region_share,
-            "harmless_share": harmless_share, "outline": outline if clip else None}
+    opts = {
+        "min_region_points": min_region_points,
+        "min_region_share": min_region_share,
+        "harmless_share": harmless_share,
+        "outline": outline if clip else None,
+    }
     comp, comp_kind, merged = _components(
         graph, skind, point_site, kinds, k1, domain, boundary=boundary, opts=opts
     )
@@ -731,6 +751,49 @@ def partition_surface(
     )
 
 
+#: A region whose points are less of its kind than this gets a ``low_purity`` warning.
+LOW_PURITY = 0.8
+#: Regions under this share of the part's area are "small" ...
+SMALL_REGION_SHARE = 0.01
+#: ... and more than this many of them, being most of the regions, get a ``many_small_regions`` warning.
+MANY_SMALL_REGIONS = 20
+
+
+def segmentation_notices(seg: Segmentation) -> list:
+    """The manifest's warnings about a segmentation (:class:`freeseg_cad.notices.Notice`).
+
+    - ``low_purity`` (per region): under :data:`LOW_PURITY` of the region's points are of its kind;
+    - ``many_small_regions``: more than :data:`MANY_SMALL_REGIONS` regions, most of them, under
+      :data:`SMALL_REGION_SHARE` of the part's area.
+    """
+    from .notices import Notice
+
+    out = []
+    for r in seg.regions:
+        if r.points >= 10 and r.purity < LOW_PURITY:
+            out.append(
+                Notice(
+                    "low_purity",
+                    f"only {r.purity:.0%} of the region's {r.points} points are {r.kind}: its tool and "
+                    f"step-over are chosen for a {r.kind} area and the rest is machined the same way; check "
+                    "its finish in the simulation, or measure the part more densely there",
+                    r.id,
+                )
+            )
+    small = [r for r in seg.regions if r.area_mm2 < SMALL_REGION_SHARE * seg.parent_area_mm2]
+    if len(small) > MANY_SMALL_REGIONS and len(small) > 0.5 * len(seg.regions):
+        out.append(
+            Notice(
+                "many_small_regions",
+                f"{len(small)} of the {len(seg.regions)} regions are each under "
+                f"{SMALL_REGION_SHARE:.0%} of the part: the kinds change at a scale near the measuring "
+                "noise or the sampling (often noisy or sparse data); each region costs a program, links "
+                "and retracts: check the fit's warnings, or use --boundary refined",
+            )
+        )
+    return out
+
+
 def build_faces(surface: BSplineSurface, segmentation: Segmentation, *, check: bool | str = True):
     """The trimmed faces of a partition: one per region, neighbours sharing their edges.
 
@@ -757,12 +820,20 @@ def build_faces(surface: BSplineSurface, segmentation: Segmentation, *, check: b
     from .occ.trim import build_trimmed_faces
 
     part = segmentation.partition
-    return build_trimmed_faces(surface, part.vertices, part.edges, part.loops, areas=False, check=check,
-                               parent_loops=segmentation.parent_loops)
+    return build_trimmed_faces(
+        surface,
+        part.vertices,
+        part.edges,
+        part.loops,
+        areas=False,
+        check=check,
+        parent_loops=segmentation.parent_loops,
+    )
 
 
-def segment_surface(surface: BSplineSurface, uv, kinds, k1, *, check_faces: bool | str = True,
-                    **options) -> Segmentation:
+def segment_surface(
+    surface: BSplineSurface, uv, kinds, k1, *, check_faces: bool | str = True, **options
+) -> Segmentation:
     """:func:`partition_surface` then :func:`build_faces`: the regions with their trimmed faces.
 
     ``options`` are :func:`partition_surface`'s; ``check_faces`` is :func:`build_faces`'s ``check``;
