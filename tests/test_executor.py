@@ -108,11 +108,13 @@ def _cli(args, cwd, *, extra_path=()) -> subprocess.CompletedProcess:
 
 
 def _comparable(outdir: Path) -> dict:
-    """An OUTDIR without what legitimately differs between runs: timings and STEP headers."""
+    """An OUTDIR without what legitimately differs between runs: timings, STEP headers and the DXF
+    header (creation time, GUIDs)."""
     m = json.loads((outdir / "manifest.json").read_text())
     m.pop("timings_s", None)
-    if m.get("segmentation"):
-        m["segmentation"].pop("timings_s", None)
+    for key in ("segmentation", "verification"):
+        if m.get(key):
+            m[key].pop("timings_s", None)
     files = {"manifest.json": m}
     for p in sorted(outdir.rglob("*")):
         rel = str(p.relative_to(outdir))
@@ -121,6 +123,9 @@ def _comparable(outdir: Path) -> dict:
         text = p.read_bytes()
         if p.suffix == ".step":
             text = text[text.index(b"\nDATA;") :]
+        if p.suffix == ".dxf":  # the drawing, not its header (creation time, random GUIDs)
+            i = text.index(b"\nENTITIES\r\n" if b"\r\n" in text else b"\nENTITIES\n")
+            text = text[i : text.index(b"ENDSEC", i)]
         files[rel] = text
     return files
 
