@@ -26,7 +26,7 @@ from freeseg_cad.cam import (
 )
 from freeseg_cad.cam.library import Machine
 from freeseg_cad.constants import KINDS
-from freeseg_cad.errors import CamError, InputError
+from freeseg_cad.errors import InputError
 from freeseg_cad.surface import BSplineSurface
 from freeseg_cad.workpieces import workpiece
 
@@ -247,8 +247,8 @@ def test_gouge_free_candidates_and_whole_surface_tool():
     assert gouge_free_tools(lib, 0.3) == ()
     regs = [Region("R01", "convex", 1.0, None), Region("R02", "concave", 1.0, 1.7)]
     assert whole_surface_tool(lib, regs).diameter_mm == 3.0
-    with pytest.raises(CamError, match="smaller ball"):
-        whole_surface_tool(lib, [Region("R01", "concave", 1.0, 0.2)])
+    # no ball fits: the smallest one (its unreachable spots become rest areas), never an error
+    assert whole_surface_tool(lib, [Region("R01", "concave", 1.0, 0.2)]) == lib.tools[0]
 
 
 @pytest.fixture(scope="module")
@@ -299,9 +299,13 @@ def test_cam_dict_has_the_design_keys_and_plain_values(peaks):
         "depth_of_cut_mm",
     }
     m = load_machine("default")
+    ints = {"tool_number", "flutes"}
     for r in (*plan.regions, plan.whole):
         assert need <= set(r.cam)
-        assert all(isinstance(v, (float, str)) for v in r.cam.values())
+        assert {"rest_area_mm2", "rest_max_height_mm", "rest_ball_radius_mm"} <= set(r.cam)
+        for k, v in r.cam.items():
+            want = int if k in ints else (type(None), float) if k == "rest_ball_radius_mm" else (float, str)
+            assert isinstance(v, want) and not isinstance(v, bool), (k, v)
         assert r.cam["spindle_rpm"] <= m.max_spindle_rpm and r.cam["feed_mm_min"] <= m.max_feed_mm_min
         assert r.cam["scallop_height_mm"] == 0.05 and r.cam["depth_of_cut_mm"] == 0.3
         assert 0 < r.cam["stepover_mm"] <= r.cam["tool_diameter_mm"] / 2
@@ -348,44 +352,37 @@ def test_bad_requests(peaks):
             plan_cam(surf, regions, locate, scallop_mm=h, toolpaths=False)
     with pytest.raises(InputError, match="choice"):
         plan_cam(surf, regions, locate, toolpaths=False, choice="paper")
+    with pytest.raises(ValueError, match="locate"):
+        plan_cam(surf, regions, lambda xy: np.full(len(xy), len(regions)), toolpaths=False)
+    with pytest.raises(InputError, match="work-zero"):
+        plan_cam(surf, regions, locate, toolpaths=False, work_zero="middle")
+    with pytest.raises(InputError, match="G54 to G59"):
+        plan_cam(surf, regions, locate, toolpaths=False, work_offset="G53")
+
+
+def test_a_region_tighter_than_every_ball_plans_with_the_smallest(peaks):
+    """Formerly a CamError ("add a smaller ball", exit 2, nothing written): now the smallest ball."""
+    _, surf, regions, locate, _ = peaks
     tight = [
         Region(r.id, r.kind, r.area_mm2, 0.3 if i == 0 else r.min_radius_of_curvature_mm)
         for i, r in enumerate(regions)
     ]
-    with pytest.raises(CamError, match=f"{regions[0].id}.*smaller ball"):
-        plan_cam(surf, tight, locate, toolpaths=False)
-    with pytest.raises(ValueError, match="locate"):
-        plan_cam(surf, regions, lambda xy: np.full(len(xy), len(regions)), toolpaths=False)
+    plan = plan_cam(surf, tight, locate, toolpaths=False)
+    assert plan.regions[0].tool == load_tools("default").tools[0]
 
 
 def test_when_segmenting_cannot_win_the_plan_is_one_raster():
-    from freeseg_cad.cam.compare import whole_instead
+    from freeseg_cad.cam.results import Baseline, Comparison, ProgramSummary
 
-    c = {
-        "whole": {
-            "tool_diameter_mm": 2.0,
-            "tool_id": "D2",
-            "length_mm": 100.0,
-            "time_s": 50.0,
-            "motion_time_s": 47.0,
-            "cutting_mm": 95.0,
-            "tool_changes": 1,
-        },
-        "segmented": {
-            "length_mm": 104.0,
-            "time_s": 53.0,
-            "motion_time_s": 49.0,
-            "cutting_mm": 96.0,
-            "transfer_mm": 1.0,
-            "transfer_s": 1.0,
-            "tool_changes": 1,
-            "order": ["R01", "R02"],
-        },
-        "path_reduction": -0.04,
-        "time_reduction": -0.06,
+    whole = ProgramSummary(100.0, 50.0, 48.0, 47.0, 95.0, 0.0, 0.0, 1, ("whole",))
+    seg = ProgramSummary(104.0, 53.0, 51.0, 49.0, 96.0, 1.0, 1.0, 1, ("R01", "R02"))
+    base = (Baseline("single_raster", "D2", 2.0, whole),)
+    plain = Comparison("D2", 2.0, whole, seg, base)
+    assert plain.time_reduction == pytest.approx(1 - 53 / 50) and plain.to_json()["time_reduction_vs"] == {
+        "single_raster": pytest.approx(1 - 53 / 50)
     }
-    w = whole_instead(c)
-    assert w["segmented"]["time_s"] == w["whole"]["time_s"] == 50.0
-    assert w["segmented"]["length_mm"] == 100.0 and w["segmented"]["plan"] == "whole-surface raster"
-    assert w["time_reduction"] == 0.0 == 1 - w["segmented"]["time_s"] / w["whole"]["time_s"]
-    assert w["segmented_by_region"] == c["segmented"] and "3.0 s" in w["note"]
+    c = Comparison("D2", 2.0, whole, whole, base, "segmenting would take 3.0 s longer", seg).to_json()
+    assert c["segmented"]["time_s"] == c["whole"]["time_s"] == 50.0
+    assert c["segmented"]["length_mm"] == 100.0 and c["segmented"]["plan"] == "whole-surface raster"
+    assert c["time_reduction"] == 0.0 == 1 - c["segmented"]["time_s"] / c["whole"]["time_s"]
+    assert c["segmented_by_region"] == seg.to_json() and "3.0 s" in c["note"]

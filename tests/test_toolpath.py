@@ -1,17 +1,17 @@
-"""Tool paths with opencamlib: the mesh, the tiled drop cutter, the raster, linking, and a whole small
-plan checked for containment, gouging, the G-code re-parse and the comparison."""
+"""Tool paths: the mesh, the drop cutters (numpy against opencamlib), the raster, linking, and a whole
+small plan checked for containment, gouging, the G-code re-parse and the comparison."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from scipy.interpolate import RectBivariateSpline
-from scipy.spatial import cKDTree
+from cam_helpers import ball_clearance, sample_moves, site_regions, surface_of
 
 from freeseg_cad.cam import load_machine, load_tools, parse_gcode, plan_cam
+from freeseg_cad.cam.clearance import Clearance
+from freeseg_cad.cam.dropcutter import BallDropper
 from freeseg_cad.cam.gcode import CUT, LINK, PLUNGE, RAPID
 from freeseg_cad.cam.toolpath import (
     DropCutter,
@@ -22,54 +22,12 @@ from freeseg_cad.cam.toolpath import (
     raster_segments,
     rotate,
 )
-from freeseg_cad.constants import KINDS
 from freeseg_cad.errors import CamError
 from freeseg_cad.surface import BSplineSurface
 from freeseg_cad.workpieces import workpiece
 
 SIZE = 24.0
 SCALLOP = 0.1
-
-
-def surface_of(wp, pitch: float) -> BSplineSurface:
-    g = np.linspace(0, wp.size_mm, int(round(wp.size_mm / pitch)) + 1)
-    X, Y = np.meshgrid(g, g, indexing="ij")
-    tx, ty, c = RectBivariateSpline(g, g, wp.height(X, Y), kx=3, ky=3, s=0).tck
-    return BSplineSurface.from_heights(tx, ty, 3, 3, c.reshape(len(tx) - 4, len(ty) - 4))
-
-
-@dataclass(frozen=True)
-class Region:
-    id: str
-    kind: str
-    area_mm2: float
-    min_radius_of_curvature_mm: float | None
-
-
-def site_regions(wp, sites: np.ndarray, n: int = 240):
-    """Nearest-site (Voronoi) partition; kind = the majority exact kind, min radius from exact k1."""
-    tree = cKDTree(sites)
-
-    def locate(xy):
-        return tree.query(np.asarray(xy, float).reshape(-1, 2))[1].astype(np.int64)
-
-    xs = (np.arange(n) + 0.5) * wp.size_mm / n
-    X, Y = np.meshgrid(xs, xs, indexing="ij")
-    pts = np.column_stack([X.ravel(), Y.ravel()])
-    owner = locate(pts)
-    kinds = wp.kinds(pts[:, 0], pts[:, 1])
-    k1 = wp.curvature(pts[:, 0], pts[:, 1]).k1
-    regions = []
-    for i in range(len(sites)):
-        m = owner == i
-        kmax = k1[m].max()
-        kind = KINDS[int(np.argmax(np.bincount(kinds[m], minlength=3)))]
-        regions.append(
-            Region(
-                f"R{i + 1:02d}", kind, float(m.sum() * (wp.size_mm / n) ** 2), 1 / kmax if kmax > 0 else None
-            )
-        )
-    return regions, locate
 
 
 @pytest.fixture(scope="module")
@@ -105,46 +63,20 @@ def test_cutting_points_lie_in_their_region(small):
             assert np.all(locate(prog.xyz[1:][link][:, :2]) == k)
 
 
-def penetration(wp, xyz: np.ndarray, R: float) -> np.ndarray:
-    """How far the surface rises into the ball with its tip at each point (mm, > 0: gouge)."""
-    c = xyz + [0.0, 0.0, R]
-    rr = np.linspace(0, R, 9)
-    aa = np.linspace(0, 2 * np.pi, 25)[:-1]
-    off = np.concatenate(
-        [[[0.0, 0.0]], (rr[1:, None, None] * np.stack([np.cos(aa), np.sin(aa)], -1)).reshape(-1, 2)]
-    )
-    q = c[:, None, :2] + off[None]
-    inside = (q[..., 0] >= 0) & (q[..., 0] <= wp.size_mm) & (q[..., 1] >= 0) & (q[..., 1] <= wp.size_mm)
-    zs = wp.height(np.clip(q[..., 0], 0, wp.size_mm), np.clip(q[..., 1], 0, wp.size_mm))
-    lower = c[:, None, 2] - np.sqrt(np.maximum(R * R - (off**2).sum(1), 0.0))[None]
-    return np.where(inside, zs - lower, -np.inf).max(axis=1)
-
-
-def test_the_ball_never_penetrates_the_surface(small):
+def test_the_ball_never_dips_into_the_fitted_surface(small):
+    """Fed moves (ends and midpoints) against the fitted surface itself: the mesh is lifted and the
+    path's dips are bounded, so the ball goes no deeper than ~1 µm (the target is 2 µm)."""
     wp, surf, _, _, plan, _ = small
     rng = np.random.default_rng(0)
-    xy = rng.uniform(0, SIZE, (4000, 2))
-    fit_err = float(np.abs(surf.height(xy[:, 0], xy[:, 1]) - wp.height(xy[:, 0], xy[:, 1])).max())
-    # mesh chord tolerance 0.1 h plus tool-path tolerance 0.1 h (sampling and simplification)
-    tol = 0.2 * SCALLOP + fit_err + 1e-4
     for r, prog in programs(plan):
         R = prog.tool.radius_mm
         fed = prog.kind != RAPID
-        ends = prog.xyz[1:][fed]
-        mids = 0.5 * (prog.xyz[:-1][fed] + prog.xyz[1:][fed])
-        pts = np.concatenate([ends, mids])
-        pts = pts[rng.choice(len(pts), min(len(pts), 1500), replace=False)]
-        pen = penetration(wp, pts, R)
-        assert pen.max() <= tol, (r.id, pen.max())
-        assert pen.max() > -0.05  # it does touch the surface
-        # rapids stay clear of it (sampled every 0.5 mm)
-        a, b = prog.xyz[:-1][~fed], prog.xyz[1:][~fed]
-        n = np.maximum(2, np.ceil(np.linalg.norm(b - a, axis=1) / 0.5).astype(int))
-        t = np.concatenate([np.linspace(0, 1, k) for k in n])
-        i = np.repeat(np.arange(len(a)), n)
-        q = a[i] + (b - a)[i] * t[:, None]
-        pr = penetration(wp, q[rng.choice(len(q), min(len(q), 500), replace=False)], R)
-        assert pr.max() <= tol, r.id
+        a, b = prog.xyz[:-1][fed], prog.xyz[1:][fed]
+        pts = np.concatenate([b, 0.5 * (a + b), 0.25 * a + 0.75 * b])
+        pts = pts[rng.choice(len(pts), min(len(pts), 3000), replace=False)]
+        gap = ball_clearance(surf.height, pts, R, domain=(0, SIZE, 0, SIZE))
+        assert gap.min() >= -0.002, (r.id, gap.min())
+        assert gap.min() < 0.01  # it does touch the surface
 
 
 def test_gcode_reparse_agrees_with_the_manifest(small):
@@ -162,7 +94,10 @@ def test_gcode_reparse_agrees_with_the_manifest(small):
         g2 = parse_gcode(path, rapid_mm_min=m.rapid_mm_min, tool_change_s=m.tool_change_s)
         assert g2.total_time_s == pytest.approx(g.time_s + m.tool_change_s)
         text = path.read_text()
-        assert "G21 G90" in text and f"T{int(r.cam['tool_number'])} M6" in text and " M3" in text
+        assert (
+            "G17 G21 G90 G94 G40 G49 G80" in text and f"T{r.cam['tool_number']} M6" in text and " M3" in text
+        )
+        assert f"G43 H{r.cam['tool_number']}" in text and "\nG54\n" in text
         assert f"F{r.cam['feed_mm_min']:.1f}" in text and "M30" in text
         assert f"D{r.cam['tool_diameter_mm']:g} mm" in text
 
@@ -177,9 +112,12 @@ def test_toolpath_figures_add_up(small):
         assert tp["time_s"] == pytest.approx(
             tp["cutting_s"] + tp["link_feed_s"] + tp["plunge_s"] + tp["rapid_s"]
         )
-        assert tp["cutting_s"] == pytest.approx(tp["cutting_mm"] / r.cam["feed_mm_min"] * 60.0)
+        # acceleration only adds time; at the feed alone the cutting takes length / F
+        assert tp["cutting_s"] >= tp["cutting_mm"] / r.cam["feed_mm_min"] * 60.0 * (1 - 1e-12)
+        assert tp["time_s"] > tp["time_s_feed_only"]
         assert tp["stay_down_links"] + tp["retract_links"] > 0
-        assert r.cam["stepover_mm"] == pytest.approx(tp["spacing_mm"])
+        assert isinstance(tp["retracts"], int) and isinstance(tp["passes"], int)
+        assert r.cam["stepover_mm"] == pytest.approx(tp["spacing_mm"], abs=1e-6)
 
 
 def test_segmented_is_not_slower_and_the_comparison_adds_up(small):
@@ -219,19 +157,20 @@ def mesh_and_surface():
     return surf, build_surface_mesh(surf, tol_mm=0.01)
 
 
-def test_mesh_lies_within_its_tolerance(mesh_and_surface):
+def test_mesh_lies_on_or_above_the_surface_within_its_tolerance(mesh_and_surface):
     import matplotlib.tri as mtri
 
     surf, mesh = mesh_and_surface
-    assert mesh.tol_mm <= 0.01
+    assert mesh.tol_mm <= 0.01 and 0 < mesh.lift_mm <= 0.03 and mesh.below_mm == 0.0
     v, t = mesh.vertices, mesh.triangles
-    assert np.allclose(surf.height(v[:, 0], v[:, 1]), v[:, 2])
+    lift = v[:, 2] - surf.height(v[:, 0], v[:, 1])
+    assert lift.min() >= 0.0 and lift.max() == pytest.approx(mesh.lift_mm)
     tri = mtri.Triangulation(v[:, 0], v[:, 1], t)
     interp = mtri.LinearTriInterpolator(tri, v[:, 2])
     xy = np.random.default_rng(2).uniform(0, SIZE, (20000, 2))
-    zm = np.asarray(interp(xy[:, 0], xy[:, 1]))
-    dev = np.abs(zm - surf.height(xy[:, 0], xy[:, 1]))
-    assert dev.max() <= 0.02  # midpoints and centroids are checked; in between, within 2x
+    dev = np.asarray(interp(xy[:, 0], xy[:, 1])) - surf.height(xy[:, 0], xy[:, 1])
+    assert dev.min() >= -1e-4  # never below (but by round-off between the 12 samples per triangle)
+    assert dev.max() <= 0.03  # above by at most the chord and the lift
     # the triangles tile the domain
     p = v[t]
     e1, e2 = p[:, 1, :2] - p[:, 0, :2], p[:, 2, :2] - p[:, 0, :2]
@@ -239,14 +178,34 @@ def test_mesh_lies_within_its_tolerance(mesh_and_surface):
     assert area == pytest.approx(SIZE * SIZE, rel=1e-9)
 
 
+def test_unlifted_mesh_lies_below_a_convex_surface():
+    """What the lift fixes: on a dome the chords lie below the surface (a ball on them gouges)."""
+    surf = BSplineSurface.from_heights(
+        [0, 0, 0, 20, 20, 20],
+        [0, 0, 0, 20, 20, 20],
+        2,
+        2,
+        np.array([[0.0, 2.0, 0.0], [2.0, 4.0, 2.0], [0.0, 2.0, 0.0]]),
+    )
+    flat = build_surface_mesh(surf, tol_mm=0.01, lift=False)
+    lifted = build_surface_mesh(surf, tol_mm=0.01)
+    xy = np.random.default_rng(5).uniform(1, 19, (3000, 2))
+    for mesh, below in ((flat, True), (lifted, False)):
+        d = BallDropper(mesh, 1.0).drop(xy)
+        gap = ball_clearance(surf.height, np.column_stack([xy, d]), 1.0, domain=(0, 20, 0, 20))
+        assert (gap.min() < -0.003) == below, gap.min()
+
+
 @pytest.mark.parametrize("R", [0.75, 3.0])
-def test_tiled_drop_cutter_matches_the_full_mesh(mesh_and_surface, R):
+def test_drop_cutters_match_opencamlib_on_the_full_mesh(mesh_and_surface, R):
     import opencamlib as ocl
 
     _, mesh = mesh_and_surface
     dc = DropCutter(mesh, R, max_tile_triangles=300)
     assert dc.n_tiles > 4
-    xy = np.random.default_rng(3).uniform(0, SIZE, (150, 2))
+    xy = np.random.default_rng(3).uniform(
+        -0.5, SIZE + 0.5, (150, 2)
+    )  # some beyond the edge (the ball hangs over)
     z = dc.drop(xy)
     full = ocl.STLSurf()
     v = mesh.vertices
@@ -259,21 +218,43 @@ def test_tiled_drop_cutter_matches_the_full_mesh(mesh_and_surface, R):
         cutter.dropCutterSTL(cl, full)
         ref.append(cl.z)
     assert np.allclose(z, ref, atol=1e-9)
+    assert np.allclose(BallDropper(mesh, R).drop(xy), ref, atol=1e-9)
 
 
-def test_drop_on_an_inclined_plane_is_exact():
+@pytest.mark.parametrize("cls", [DropCutter, BallDropper])
+def test_drop_on_an_inclined_plane_is_exact(cls):
     a, b = 0.3, 2.0
     z = np.array([[b, b], [b + 20 * a, b + 20 * a]])  # z = b + a x on [0, 20]^2
     surf = BSplineSurface.from_heights([0, 0, 20, 20], [0, 0, 20, 20], 1, 1, z)
     mesh = build_surface_mesh(surf, tol_mm=0.01, max_edge_mm=2.0)
     R = 1.5
-    dc = DropCutter(mesh, R)
+    dc = cls(mesh, R)
     xy = np.random.default_rng(4).uniform(3, 17, (50, 2))
     tip = dc.drop(xy)
     assert np.allclose(tip, b + a * xy[:, 0] + R * (math.sqrt(1 + a * a) - 1), atol=1e-9)
     # along a line: the adaptive sampler keeps the two ends only (the tip path is straight)
     (pl,) = drop_segments(dc, np.array([[4.0, 5.0]]), np.array([[16.0, 9.0]]), step_mm=1.0, tol_mm=0.005)
     assert len(pl) == 2 and np.allclose(pl[:, 2], b + a * pl[:, 0] + R * (math.sqrt(1 + a * a) - 1))
+
+
+def test_drops_along_a_dome_dip_at_most_the_gouge_tolerance():
+    """The chord between two samples of a convex tip path lies below it: the sampler and the
+    simplification hold that dip to ``gouge_mm`` while the material side may use ``tol_mm``."""
+    surf = BSplineSurface.from_heights(
+        [0, 0, 0, 20, 20, 20],
+        [0, 0, 0, 20, 20, 20],
+        2,
+        2,
+        np.array([[0.0, 1.0, 0.0], [1.0, 2.0, 1.0], [0.0, 1.0, 0.0]]),
+    )
+    mesh = build_surface_mesh(surf, tol_mm=0.002)
+    dc = BallDropper(mesh, 1.0)
+    p0, p1 = np.array([[1.0, 10.0]]), np.array([[19.0, 10.0]])
+    for gouge in (0.01, 0.001):
+        (pl,) = drop_segments(dc, p0, p1, step_mm=1.0, tol_mm=0.01, gouge_mm=gouge)
+        mid = 0.5 * (pl[:-1] + pl[1:])
+        dip = dc.drop(mid[:, :2]) - mid[:, 2]  # > 0: the programmed chord is below the dropped path
+        assert dip.max() <= gouge * 1.01 and dip.max() > 0.2 * gouge, (gouge, dip.max())
 
 
 @pytest.mark.parametrize("angle", [0.0, 35.0])
@@ -289,15 +270,25 @@ def test_a_sliver_between_two_passes_gets_one_through_its_middle(angle):
         return (np.abs(d @ across - 5.3) < 0.2) & (np.abs(d @ along - 5.0) < 5.0)
 
     ac0 = rotate(origin[None], angle)[0]
-    seg = raster_segments(inside, angle_deg=angle, spacing_mm=1.0,
-                          extent=(ac0[0] - 0.3, ac0[0] + 10.3, ac0[1] + 4.8, ac0[1] + 5.8), domain=(0, 40, 0, 40))
+    seg = raster_segments(
+        inside,
+        angle_deg=angle,
+        spacing_mm=1.0,
+        extent=(ac0[0] - 0.3, ac0[0] + 10.3, ac0[1] + 4.8, ac0[1] + 5.8),
+        domain=(0, 40, 0, 40),
+    )
     assert len(seg) == 1
     c = (np.vstack([seg.p0, seg.p1]) - origin) @ across
     assert np.allclose(c, 5.3, atol=1e-3)
     assert float(seg.lengths_mm[0]) == pytest.approx(10.0, abs=0.01)
     # a region wide enough keeps its passes on the extent's edges (no shift)
-    wide = raster_segments(lambda xy: np.ones(len(xy), bool), angle_deg=angle, spacing_mm=1.0,
-                           extent=(ac0[0], ac0[0] + 10, ac0[1], ac0[1] + 3.0), domain=(-40, 80, -40, 80))
+    wide = raster_segments(
+        lambda xy: np.ones(len(xy), bool),
+        angle_deg=angle,
+        spacing_mm=1.0,
+        extent=(ac0[0], ac0[0] + 10, ac0[1], ac0[1] + 3.0),
+        domain=(-40, 80, -40, 80),
+    )
     assert len(wide) == 4 and np.allclose(np.diff(rotate(wide.p0, angle)[:, 1]), 1.0, atol=1e-3)
 
 
@@ -360,17 +351,23 @@ def test_links_stay_down_inside_and_retract_across_a_gap(mesh_and_surface):
     order, rev = order_segments(seg.p0, seg.p1)
     a = np.where(rev[:, None], seg.p1[order], seg.p0[order])
     b = np.where(rev[:, None], seg.p0[order], seg.p1[order])
-    dc = DropCutter(mesh, tool.radius_mm)
+    dc = BallDropper(mesh, tool.radius_mm)
     polys = drop_segments(dc, a, b, step_mm=1.0, tol_mm=0.01)
+    clear = Clearance(
+        mesh, tool.radius_mm, stock_mm=0.3, traverse_mm=m.clearance_mm, approach_mm=m.plunge_mm, max_slope=3.0
+    )
+    safe = float(mesh.vertices[:, 2].max()) + 0.3 + m.clearance_mm
     prog, info = build_program(
         "T",
         polys,
         dropper=dc,
+        clearance=clear,
         inside=inside,
         tool=tool,
         spindle_rpm=24000.0,
         feed_mm_min=768.0,
         machine=m,
+        safe_z_mm=safe,
         step_mm=1.0,
         tol_mm=0.01,
     )
@@ -381,3 +378,25 @@ def test_links_stay_down_inside_and_retract_across_a_gap(mesh_and_surface):
     assert (prog.kind == PLUNGE).sum() == 2  # the entry and the re-entry
     st = prog.stats()
     assert st.retracts == 2  # the lift at the gap and the final one
+    assert prog.xyz[0, 2] == pytest.approx(safe, abs=1e-4) and prog.xyz[-1, 2] == pytest.approx(
+        safe, abs=1e-4
+    )
+    # the traverse over the gap clears the stock (surface + 0.3) by the clearance under the whole ball
+    rap = np.flatnonzero((prog.kind == RAPID) & (np.abs(np.diff(prog.xyz[:, 2])) < 1e-9))
+    a, b = prog.xyz[rap], prog.xyz[rap + 1]
+    pts = sample_moves(a, b, 0.1)
+    gap = ball_clearance(
+        lambda x, y: np.interp(x, [0, SIZE], [0, 0]) + _surf_height(mesh, x, y) + 0.3,
+        pts,
+        tool.radius_mm + m.clearance_mm,
+    )
+    assert gap.min() >= -1e-3
+
+
+def _surf_height(mesh, x, y):
+    import matplotlib.tri as mtri
+
+    v = mesh.vertices
+    it = mtri.LinearTriInterpolator(mtri.Triangulation(v[:, 0], v[:, 1], mesh.triangles), v[:, 2])
+    z = np.asarray(it(np.clip(x, 0, SIZE), np.clip(y, 0, SIZE)), float)
+    return np.nan_to_num(z, nan=-1e3)

@@ -1,105 +1,79 @@
-"""Whole-surface versus segmented finishing: the figures of DESIGN.md's ``comparison``."""
+"""Programs run one after another: their order, the transfers between them, the totals.
+
+Every program starts and ends at the job's safe height (above the part's top, the finishing stock
+and the clearance), so a transfer between two programs is a lateral rapid at that height: it
+clears everything. Its time follows the acceleration model (from rest to rest). A tool change
+costs the machine's ``tool_change_s``; one per distinct tool, the first one included.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+from .gcode import Program
 from .library import Machine
+from .results import ProgramSummary, ToolpathFigures
+from .timing import trapezoid_time_s
 
-__all__ = ["compare_plans", "whole_instead"]
-
-
-def whole_instead(c: dict) -> dict:
-    """The recommendation when segmenting cannot beat one raster even with the whole-surface tool
-    everywhere: machine the surface in one raster (``whole.nc``). The per-region figures stay under
-    ``segmented_by_region``; ``segmented`` becomes the plan that is recommended."""
-    w, s = c["whole"], c["segmented"]
-    extra = s["time_s"] - w["time_s"]
-    note = (
-        f"segmenting would take {extra:.1f} s ({extra / w['time_s']:.1%}) longer than one raster "
-        f"with {w['tool_id']}: the plan is the whole-surface raster (whole.nc)"
-    )
-    seg = {k: w[k] for k in ("length_mm", "time_s", "motion_time_s", "cutting_mm", "tool_changes")}
-    seg.update({"transfer_mm": 0.0, "transfer_s": 0.0, "order": ["whole"], "plan": "whole-surface raster"})
-    return {
-        "whole": w,
-        "segmented": seg,
-        "segmented_by_region": s,
-        "path_reduction": 0.0,
-        "time_reduction": 0.0,
-        "note": note,
-    }
+__all__ = ["machining_order", "summarise"]
 
 
-def compare_plans(regions, chosen, results, whole_best, whole_tp: dict, mach: Machine) -> dict:
-    """Whole vs segmented: motion + transfers between region programs + tool changes.
-
-    Parameters
-    ----------
-    regions : sequence of RegionLike
-    chosen : sequence
-        Per region, an object with ``.tool`` (the planner's choice).
-    results : sequence of (Program, dict)
-        Per region, its program and toolpath figures.
-    whole_best :
-        The whole-surface choice (``.tool``).
-    whole_tp : dict
-        The whole-surface toolpath figures.
-    mach : Machine
-
-    Returns
-    -------
-    dict
-        DESIGN.md's ``comparison`` and more: the regions are machined grouped by tool (largest
-        first), each group's programs nearest-next; rapid transfers between programs and one tool
-        change per distinct tool are added to the segmented time, one tool change to the whole.
-    """
-    # machining order: by tool (largest first), then nearest next program
-    order = sorted(range(len(regions)), key=lambda k: (-chosen[k].tool.diameter_mm, chosen[k].tool.id, k))
+def machining_order(programs: Sequence[Program]) -> list[int]:
+    """Indices of ``programs`` grouped by tool (largest first, then tool id), each group nearest-next
+    (from the previous program's end to the next one's start), empty programs left out."""
+    keys = sorted(range(len(programs)), key=lambda k: (-programs[k].tool.diameter_mm, programs[k].tool.id, k))
     groups: dict[str, list[int]] = {}
-    for k in order:
-        groups.setdefault(chosen[k].tool.id, []).append(k)
+    for k in keys:
+        groups.setdefault(programs[k].tool.id, []).append(k)
     seq: list[int] = []
     cur = None
     for ks in groups.values():
-        ks = [k for k in ks if len(results[k][0].xyz)]
+        ks = [k for k in ks if len(programs[k].xyz)]
         while ks:
-            if cur is None:
-                nxt = ks[0]
-            else:
-                nxt = min(ks, key=lambda k: float(np.linalg.norm(results[k][0].xyz[0] - cur)))
+            nxt = (
+                ks[0]
+                if cur is None
+                else min(ks, key=lambda k: float(np.linalg.norm(programs[k].xyz[0] - cur)))
+            )
             ks.remove(nxt)
             seq.append(nxt)
-            cur = results[nxt][0].xyz[-1]
-    transfer = 0.0
-    for a, b in zip(seq[:-1], seq[1:], strict=True):
-        transfer += float(np.linalg.norm(results[b][0].xyz[0] - results[a][0].xyz[-1]))
-    transfer_s = transfer / mach.rapid_mm_min * 60.0
-    n_tools = len({chosen[k].tool.id for k in seq}) or 1
-    motion = sum(results[k][1]["time_s"] for k in range(len(regions)))
-    length = sum(results[k][1]["length_mm"] for k in range(len(regions))) + transfer
-    seg_time = motion + transfer_s + n_tools * mach.tool_change_s
-    whole_time = whole_tp["time_s"] + mach.tool_change_s
-    return {
-        "whole": {
-            "tool_diameter_mm": float(whole_best.tool.diameter_mm),
-            "tool_id": whole_best.tool.id,
-            "length_mm": float(whole_tp["length_mm"]),
-            "time_s": float(whole_time),
-            "motion_time_s": float(whole_tp["time_s"]),
-            "cutting_mm": float(whole_tp["cutting_mm"]),
-            "tool_changes": 1,
-        },
-        "segmented": {
-            "length_mm": float(length),
-            "time_s": float(seg_time),
-            "motion_time_s": float(motion),
-            "cutting_mm": float(sum(results[k][1]["cutting_mm"] for k in range(len(regions)))),
-            "transfer_mm": float(transfer),
-            "transfer_s": float(transfer_s),
-            "tool_changes": int(n_tools),
-            "order": [regions[k].id for k in seq],
-        },
-        "path_reduction": float(1.0 - length / whole_tp["length_mm"]) if whole_tp["length_mm"] > 0 else 0.0,
-        "time_reduction": float(1.0 - seg_time / whole_time) if whole_time > 0 else 0.0,
-    }
+            cur = programs[nxt].xyz[-1]
+    return seq
+
+
+def summarise(
+    names: Sequence[str],
+    programs: Sequence[Program],
+    figures: Sequence[ToolpathFigures],
+    seq: Sequence[int],
+    machine: Machine,
+) -> ProgramSummary:
+    """Totals of the programs ``seq`` (indices, in machining order): motion, transfers, tool changes.
+
+    ``time_s`` = motion with acceleration + transfers + one tool change per distinct tool;
+    ``time_s_feed_only`` the same with feed-only motion and transfers.
+    """
+    ends = [programs[k].xyz[-1] for k in seq]
+    starts = [programs[k].xyz[0] for k in seq]
+    gaps = np.array([float(np.linalg.norm(b - a)) for a, b in zip(ends[:-1], starts[1:], strict=True)])
+    v = machine.rapid_mm_min / 60.0
+    t_acc = trapezoid_time_s(gaps, v, 0.0, 0.0, machine.max_acceleration_mm_s2) if len(gaps) else np.zeros(0)
+    transfer_mm = float(gaps.sum())
+    transfer_s = float(np.sum(t_acc))
+    n_tools = max(1, len({programs[k].tool.id for k in seq}))
+    changes = n_tools * machine.tool_change_s
+    motion = float(sum(figures[k].time_s for k in seq))
+    motion0 = float(sum(figures[k].time_s_feed_only for k in seq))
+    return ProgramSummary(
+        length_mm=float(sum(figures[k].length_mm for k in seq)) + transfer_mm,
+        time_s=motion + transfer_s + changes,
+        time_s_feed_only=motion0 + transfer_mm / v + changes,
+        motion_time_s=motion,
+        cutting_mm=float(sum(figures[k].cutting_mm for k in seq)),
+        transfer_mm=transfer_mm,
+        transfer_s=transfer_s,
+        tool_changes=int(n_tools),
+        order=tuple(names[k] for k in seq),
+    )

@@ -25,7 +25,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ..errors import CamError
+from ..errors import InputError
 from .library import Machine, Tool, ToolLibrary
 
 __all__ = [
@@ -38,6 +38,8 @@ __all__ = [
     "cross_curvature",
     "gouge_free_tools",
     "whole_surface_tool",
+    "check_scallop_mm",
+    "SCALLOP_RANGE_MM",
 ]
 
 
@@ -213,12 +215,40 @@ def gouge_free_tools(
 def whole_surface_tool(
     library: ToolLibrary, regions: Sequence[RegionLike], *, safety: float | None = None
 ) -> Tool:
-    """The largest ball gouge-free in every region."""
+    """The largest ball gouge-free in every region; the smallest ball when none is (its spots that
+    no ball reaches are rest areas)."""
     radii = [r.min_radius_of_curvature_mm for r in regions if r.min_radius_of_curvature_mm is not None]
     cands = gouge_free_tools(library, min(radii) if radii else None, safety=safety)
-    if not cands:
-        raise CamError(
-            f"no tool of {library.path} is gouge-free on the whole surface (min concave radius "
-            f"{min(radii):.4g} mm, safety factor {library.gouge_safety_factor:g}): add a smaller ball"
+    return cands[-1] if cands else library.tools[0]
+
+
+#: The scallop heights accepted, mm (and always below the smallest ball's radius).
+SCALLOP_RANGE_MM = (0.0005, 5.0)
+
+
+def check_scallop_mm(scallop_mm, library: ToolLibrary | None = None) -> float:
+    """The one rule for a scallop height: a number in :data:`SCALLOP_RANGE_MM`, below the smallest
+    ball's radius of ``library`` when given.
+
+    Raises
+    ------
+    InputError
+        Naming the value, the rule and what to give instead.
+    """
+    lo, hi = SCALLOP_RANGE_MM
+    ok = (
+        isinstance(scallop_mm, (int, float))
+        and not isinstance(scallop_mm, bool)
+        and math.isfinite(scallop_mm)
+    )
+    if not ok or not lo <= scallop_mm <= hi:
+        raise InputError(
+            f"--scallop-mm {scallop_mm!r}: give a scallop height from {lo:g} to {hi:g} mm, such as 0.05"
         )
-    return cands[-1]
+    if library is not None and scallop_mm >= library.tools[0].radius_mm:
+        t = library.tools[0]
+        raise InputError(
+            f"--scallop-mm {scallop_mm:g}: not below the smallest ball radius {t.radius_mm:g} mm ({t.id} of "
+            f"{library.path}): give a smaller scallop height"
+        )
+    return float(scallop_mm)

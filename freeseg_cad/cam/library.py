@@ -38,6 +38,8 @@ Machine profile::
     plunge_mm = 0.5                     # the rapid descent stops this far above the entry point
     plunge_feed_fraction = 0.5          # the plunge runs at this fraction of the cutting feed
     spindle_step_rpm = 0.0              # programmed speeds rounded to a multiple (0: none)
+    max_acceleration_mm_s2 = 2000.0     # path acceleration of the time model (default 2000)
+    junction_deviation_mm = 0.01        # corner rule of the time model (default 0.01)
 """
 
 from __future__ import annotations
@@ -164,6 +166,13 @@ class Machine:
         Plunge feed as a fraction of the cutting feed.
     spindle_step_rpm : float
         Programmed spindle speeds are rounded to a multiple of this (0: not rounded).
+    max_acceleration_mm_s2 : float
+        Path acceleration and deceleration of the time model (every move, G0 and G1), mm/s².
+    junction_deviation_mm : float
+        Corner rule of the time model: the speed through a corner between two moves is the one at
+        which a circle tangent to both, ``junction_deviation_mm`` from the corner, is run at the
+        acceleration limit (the junction-deviation rule of grbl-type controllers; 0 stops at every
+        corner).
     """
 
     name: str
@@ -176,6 +185,8 @@ class Machine:
     plunge_mm: float
     plunge_feed_fraction: float
     spindle_step_rpm: float = 0.0
+    max_acceleration_mm_s2: float = 2000.0
+    junction_deviation_mm: float = 0.01
 
     @property
     def source(self) -> str:
@@ -361,6 +372,8 @@ _MACHINE_KEYS = (
     "plunge_mm",
     "plunge_feed_fraction",
     "spindle_step_rpm",
+    "max_acceleration_mm_s2",
+    "junction_deviation_mm",
 )
 
 
@@ -475,6 +488,12 @@ def load_machine(path_or_name: str | Path | None = None) -> Machine:
         plunge_mm=c.number("plunge_mm", default=0.5, strict=False, maximum=1000.0),
         plunge_feed_fraction=c.number("plunge_feed_fraction", default=0.5, maximum=1.0),
         spindle_step_rpm=c.number("spindle_step_rpm", default=0.0, strict=False, maximum=10_000.0),
+        max_acceleration_mm_s2=c.number(
+            "max_acceleration_mm_s2", default=2000.0, maximum=200_000.0, hint=" (mm/s², e.g. 2000)"
+        ),
+        junction_deviation_mm=c.number(
+            "junction_deviation_mm", default=0.01, strict=False, maximum=10.0, hint=" (mm, e.g. 0.01)"
+        ),
     )
     if m.plunge_mm > m.clearance_mm:
         raise c.fail(
