@@ -4,7 +4,9 @@ simulator is freeseg_cad.verify, this is only a check of the planner's paths).""
 
 from __future__ import annotations
 
+import functools
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -135,3 +137,41 @@ class ZMap:
             ok = (d2 <= R * R) & (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
             zb = p[:, 2:3] + R - np.sqrt(np.maximum(R * R - d2, 0.0))
             np.minimum.at(self.z, (ii[ok], jj[ok]), zb[ok])
+
+
+SMALL_SIZE = 24.0
+SMALL_SCALLOP = 0.1
+SMALL_SITES = np.array([[6.0, 6.0], [18.0, 5.0], [12.0, 13.0], [4.0, 19.0], [19.0, 19.0]])
+
+
+@functools.cache
+def small_plan():
+    """The 24 mm `peaks` part cut into five Voronoi regions, planned with tool paths and baselines
+    (shared by the CAM test modules of one pytest run)."""
+    from freeseg_cad.cam import plan_cam
+    from freeseg_cad.workpieces import workpiece
+
+    wp = workpiece("peaks", SMALL_SIZE)
+    surf = surface_of(wp, 0.2)
+    regions, locate = site_regions(wp, SMALL_SITES)
+    plan = plan_cam(surf, regions, locate, tools="default", machine="default", scallop_mm=SMALL_SCALLOP)
+    return wp, surf, regions, locate, plan
+
+
+def gcode_moves(text: str) -> list[tuple[str, tuple]]:
+    """``(G0|G1, (x, y, z))`` per line that moves, with modal axes filled in (None until known)."""
+    pos = [None, None, None]
+    motion, out = None, []
+    for raw in text.splitlines():
+        line = re.sub(r"\([^)]*\)", " ", raw).strip()
+        words = re.findall(r"([A-Z])([-+]?\d*\.?\d+)", line)
+        moved = False
+        for letter, val in words:
+            if letter == "G" and int(float(val)) in (0, 1):
+                motion = f"G{int(float(val))}"
+            elif letter in "XYZ":
+                pos["XYZ".index(letter)] = float(val)
+                moved = True
+        if moved:
+            out.append((motion, tuple(pos)))
+    return out

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from cam_helpers import ball_clearance, sample_moves, site_regions, surface_of
+from cam_helpers import ball_clearance, sample_moves, small_plan, surface_of
 
 from freeseg_cad.cam import load_machine, load_tools, parse_gcode, plan_cam
 from freeseg_cad.cam.clearance import Clearance
@@ -32,11 +32,7 @@ SCALLOP = 0.1
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    wp = workpiece("peaks", SIZE)
-    surf = surface_of(wp, 0.2)
-    sites = np.array([[6.0, 6.0], [18.0, 5.0], [12.0, 13.0], [4.0, 19.0], [19.0, 19.0]])
-    regions, locate = site_regions(wp, sites)
-    plan = plan_cam(surf, regions, locate, tools="default", machine="default", scallop_mm=SCALLOP)
+    wp, surf, regions, locate, plan = small_plan()
     folder = tmp_path_factory.mktemp("nc")
     paths = plan.write_gcode(folder)
     return wp, surf, regions, locate, plan, paths
