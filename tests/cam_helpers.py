@@ -121,11 +121,26 @@ class ZMap:
         R = prog.tool.radius_mm
         a, b = prog.xyz[:-1], prog.xyz[1:]
         sel = np.ones(len(a), bool) if rapids else prog.kind != RAPID
+        # only the moves that come within R of the map
+        nx, ny = self.z.shape
+        x1, y1 = self.x0 + (nx - 1) * self.cell, self.y0 + (ny - 1) * self.cell
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        sel &= (
+            (hi[:, 0] >= self.x0 - R)
+            & (lo[:, 0] <= x1 + R)
+            & (hi[:, 1] >= self.y0 - R)
+            & (lo[:, 1] <= y1 + R)
+        )
         pts = sample_moves(a[sel], b[sel], 0.5 * self.cell)
+        pts = pts[
+            (pts[:, 0] >= self.x0 - R)
+            & (pts[:, 0] <= x1 + R)
+            & (pts[:, 1] >= self.y0 - R)
+            & (pts[:, 1] <= y1 + R)
+        ]
         k = int(math.ceil(R / self.cell))
         di, dj = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
         di, dj = di.ravel(), dj.ravel()
-        nx, ny = self.z.shape
         for s in range(0, len(pts), chunk):
             p = pts[s : s + chunk]
             ic = np.round((p[:, 0] - self.x0) / self.cell).astype(int)

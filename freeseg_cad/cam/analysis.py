@@ -30,6 +30,7 @@ __all__ = [
     "analyse_surface",
     "call_locate",
     "stepover_map",
+    "ball_tips",
     "ball_residual",
     "RestMap",
     "rest_map",
@@ -171,22 +172,48 @@ def _sphere_structure(radius_mm: float, px: float, py: float) -> np.ndarray:
     return np.where(r2 <= radius_mm**2, np.sqrt(np.maximum(radius_mm**2 - r2, 0.0)) - radius_mm, -np.inf)
 
 
+def ball_tips(z: np.ndarray, radius_mm: float, px: float, py: float) -> np.ndarray:
+    """The lowest tool-tip height of a ball of ``radius_mm`` over each cell of a height field (a
+    grey-scale dilation with the spherical cap; the field's edge is open: the ball may hang over)."""
+    from scipy import ndimage
+
+    s = _sphere_structure(radius_mm, px, py)
+    fp = np.isfinite(s)
+    lo = float(z.min()) - 10.0 * radius_mm
+    return ndimage.grey_dilation(z, footprint=fp, structure=np.where(fp, s, 0.0), mode="constant", cval=lo)
+
+
 def ball_residual(z: np.ndarray, radius_mm: float, px: float, py: float) -> np.ndarray:
     """Material a ball of ``radius_mm`` leaves on a height field ``z`` (grid ``px`` x ``py``), >= 0.
 
     The ball goes everywhere over the grid (the field's edge is an open edge: the ball may hang
     over it). Exact for the sampled field; the grid should resolve the ball (``px << R``).
     """
-    s = _sphere_structure(radius_mm, px, py)
-    fp = np.isfinite(s)
     from scipy import ndimage
 
-    sv = np.where(fp, s, 0.0)
-    lo = float(z.min()) - 10.0 * radius_mm
-    tip = ndimage.grey_dilation(z, footprint=fp, structure=sv, mode="constant", cval=lo)
+    tip = ball_tips(z, radius_mm, px, py)
+    s = _sphere_structure(radius_mm, px, py)
+    fp = np.isfinite(s)
     hi = float(tip.max()) + 10.0 * radius_mm
-    g = ndimage.grey_erosion(tip, footprint=fp, structure=sv, mode="constant", cval=hi)
+    g = ndimage.grey_erosion(tip, footprint=fp, structure=np.where(fp, s, 0.0), mode="constant", cval=hi)
     return np.maximum(g - z, 0.0)
+
+
+def _best_tip(z: np.ndarray, c: tuple[int, int], radius_mm: float, px: float, py: float) -> tuple[int, int]:
+    """The grid cell where the ball's tip best lowers cell ``c`` (the erosion's argmin there)."""
+    tip = ball_tips(z, radius_mm, px, py)
+    s = _sphere_structure(radius_mm, px, py)
+    ni, nj = (s.shape[0] - 1) // 2, (s.shape[1] - 1) // 2
+    i0, j0 = c
+    best, arg = np.inf, c
+    for di in range(-ni, ni + 1):
+        for dj in range(-nj, nj + 1):
+            i, j = i0 + di, j0 + dj
+            if np.isfinite(s[di + ni, dj + nj]) and 0 <= i < z.shape[0] and 0 <= j < z.shape[1]:
+                v = tip[i, j] - s[di + ni, dj + nj]
+                if v < best:
+                    best, arg = v, (i, j)
+    return arg
 
 
 @dataclass(frozen=True)
@@ -200,7 +227,13 @@ class RestMap:
     residual : (nx, ny) float
         Material the ball leaves, mm.
     mask : (nx, ny) bool
-        Cells of the area where the residual exceeds the threshold.
+        Cells of the area where the residual exceeds the threshold (the ball cannot reach).
+    zone : (nx, ny) bool
+        The mask grown by the ball radius (within the area): where the finish may exceed the
+        target, since the raster's spacing is not tightened for the cells the ball barely fits.
+    spot_xy : (2,) float or None
+        Where the ball's tip best lowers the cell of most material (a plunge there leaves the
+        closing's value; a raster pass need not come near it).
     """
 
     x0: float
@@ -209,9 +242,17 @@ class RestMap:
     py: float
     residual: np.ndarray
     mask: np.ndarray
+    zone: np.ndarray
+    spot_xy: tuple[float, float] | None = None
 
     @property
     def area_mm2(self) -> float:
+        """Area of the zone, mm²."""
+        return float(self.zone.sum() * self.px * self.py)
+
+    @property
+    def spot_area_mm2(self) -> float:
+        """Area the ball cannot reach (the mask), mm²."""
         return float(self.mask.sum() * self.px * self.py)
 
     @property
@@ -219,13 +260,13 @@ class RestMap:
         return float(self.residual[self.mask].max(initial=0.0))
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
-        """Whether points fall in a masked cell, (k,) bool."""
+        """Whether points fall in a cell of the zone, (k,) bool."""
         xy = np.asarray(xy, float).reshape(-1, 2)
         i = np.round((xy[:, 0] - self.x0) / self.px).astype(np.int64)
         j = np.round((xy[:, 1] - self.y0) / self.py).astype(np.int64)
         ok = (i >= 0) & (i < self.mask.shape[0]) & (j >= 0) & (j < self.mask.shape[1])
         out = np.zeros(len(xy), bool)
-        out[ok] = self.mask[i[ok], j[ok]]
+        out[ok] = self.zone[i[ok], j[ok]]
         return out
 
 
@@ -252,9 +293,16 @@ def rest_map(
     threshold_mm : float
         Residual above which a cell is rest material (the planner uses the target scallop height).
     pitch_mm : float, optional
-        Grid cell (default ``R / 6``, at most 0.1 mm).
+        Grid cell (default ``R / 10``, at most 0.05 mm).
+
+    Notes
+    -----
+    The ball's positions are the grid's points, so the residual is an upper bound of the exact
+    closing: where the ball bridges a spot (resting on its rim) its height rises with the offset
+    from the best position at about the rim's slope, so the bound is within ``slope * pitch`` of
+    the exact value (tested against a brute-force closing).
     """
-    p = float(pitch_mm or min(radius_mm / 6.0, 0.1))
+    p = float(pitch_mm or min(radius_mm / 10.0, 0.05))
     dx0, dx1, dy0, dy1 = surface.domain
     g = 2.0 * radius_mm  # the closing at a point reads the surface up to 2 R away
     x0, x1 = max(bbox[0] - g, dx0), min(bbox[1] + g, dx1)
@@ -268,4 +316,14 @@ def rest_map(
     res = ball_residual(z, radius_mm, px, py)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     mine = np.asarray(area(np.column_stack([X.ravel(), Y.ravel()])), bool).reshape(nx, ny)
-    return RestMap(float(xs[0]), float(ys[0]), px, py, res, mine & (res > threshold_mm))
+    mask = mine & (res > threshold_mm)
+    zone = mask
+    if mask.any():
+        from scipy import ndimage
+
+        disc = _sphere_structure(radius_mm, px, py) > -np.inf
+        zone = ndimage.binary_dilation(mask, structure=disc) & mine
+        c = np.unravel_index(int(np.argmax(np.where(mask, res, -np.inf))), res.shape)
+        i, j = _best_tip(z, (int(c[0]), int(c[1])), radius_mm, px, py)
+        return RestMap(float(xs[0]), float(ys[0]), px, py, res, mask, zone, (float(xs[i]), float(ys[j])))
+    return RestMap(float(xs[0]), float(ys[0]), px, py, res, mask, zone)

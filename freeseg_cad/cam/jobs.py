@@ -47,6 +47,9 @@ class PathJob:
         Extent along the passes.
     contours : tuple of (m, 2) float
         Contour polylines (xy) cut with the tool centre on them.
+    spots : tuple of (x, y)
+        Rest spots: a fed plunge to the drop height there (the ball's best position in a spot it
+        cannot finish; a raster pass need not come near it).
     domain : (x0, x1, y0, y1)
     spindle_rpm, feed_mm_min : float
     safe_z_mm, stock_mm, max_slope : float
@@ -74,6 +77,7 @@ class PathJob:
     tol_mm: float
     gouge_mm: float
     comment: str = ""
+    spots: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -156,6 +160,10 @@ def run_path_job(job: PathJob) -> PathResult:
     contours = _contour_runs(job, dropper, step)
     contour_mm = float(sum(np.linalg.norm(np.diff(c[:, :2], axis=0), axis=1).sum() for c in contours))
     pieces += contours
+    if job.spots:
+        xy = np.asarray(job.spots, float).reshape(-1, 2)
+        xy = xy[np.asarray(job.inside(np.round(xy, 4)), bool)]
+        pieces += [np.array([[x, y, z]]) for (x, y), z in zip(xy, dropper.drop(xy), strict=True)]
     if pieces:
         a = np.array([p[0, :2] for p in pieces])
         b = np.array([p[-1, :2] for p in pieces])

@@ -27,8 +27,8 @@ import numpy as np
 
 from ..notices import Notice
 from ..surface import BSplineSurface
-from .analysis import Analysis
-from .choice import Choice, best_per_tool, region_angles, trade_tool_changes
+from .analysis import Analysis, stepover_map
+from .choice import Choice, best_per_tool, min_stepover, region_angles, trade_tool_changes
 from .compare import machining_order, summarise
 from .context import (
     TOL,
@@ -48,9 +48,9 @@ from .library import Machine, Tool, ToolLibrary
 from .mesh import build_surface_mesh
 from .plan import CamPlan, RegionPlan
 from .programs import big_tool_jobs, constant_scallop_job, region_job, run_jobs, whole_job
-from .rest import rest_figures, rest_maps, rest_notice
+from .rest import rest_figures, rest_maps, rest_notice, zone_cells
 from .results import Comparison, Machining, RegionCam, RestFigures
-from .shapes import InRegion
+from .shapes import InRegion, InShape
 
 __all__ = ["RegionLike", "RegionPlan", "CamPlan", "plan_cam", "make_datum", "WORK_ZEROS", "Tolerances", "TOL"]
 
@@ -141,7 +141,27 @@ def _region_cam(
     )
 
 
+def _respace(ctx: Context, cells: np.ndarray, c: Choice, zone: np.ndarray) -> Choice:
+    """The spacing over an area's cells outside a rest zone (the ball barely fits around a spot it
+    cannot reach; tightening the whole area's spacing for those cells would not finish them)."""
+    sel = cells & ~zone
+    if not sel.any():
+        return c
+    d_map = stepover_map(
+        ctx.an,
+        sel,
+        c.tool.radius_mm,
+        ctx.st.scallop_mm,
+        c.angle_deg,
+        slope_correction=ctx.st.slope_correction,
+        curvature_correction=ctx.st.curvature_correction,
+    )
+    d = min_stepover(d_map, ctx.an.k1[sel], c.tool.radius_mm, ctx.st.safety)
+    return Choice(c.tool, c.angle_deg, d, c.estimate_s) if math.isfinite(d) and d > c.stepover_mm else c
+
+
 def _rests(ctx: Context, chosen: list[Choice]) -> tuple[list[RestFigures], list[Notice]]:
+    """Rest figures and notices per region; ``chosen`` is respaced in place where a region has rest."""
     rests, notes = [], []
     for k, (r, c) in enumerate(zip(ctx.regions, chosen, strict=True)):
         sel = ctx.cells(k)
@@ -152,6 +172,7 @@ def _rests(ctx: Context, chosen: list[Choice]) -> tuple[list[RestFigures], list[
         rests.append(rest)
         if rest.area_mm2 > 0:
             notes.append(rest_notice(r.id, rest, c.tool, ctx.lib))
+            chosen[k] = _respace(ctx, sel, c, zone_cells(maps, ctx.an))
     return rests, notes
 
 
@@ -334,7 +355,9 @@ def _with_paths(
         f"{mesh.lift_mm * 1e3:.1f} µm"
     )
     wjob = whole_job(ctx, whole_c, mesh)
-    jobs = [region_job(ctx, k, c, _spacing(wjob), mesh) for k, c in enumerate(chosen)] + [wjob]
+    jobs = [region_job(ctx, k, c, _spacing(wjob), mesh, rests[k].spots) for k, c in enumerate(chosen)] + [
+        wjob
+    ]
     extra, rp = [], None
     if baselines:
         big_jobs, rp = big_tool_jobs(ctx, mesh)
@@ -487,6 +510,16 @@ def plan_cam(
         contour_mm=contour_length(ctx.part),
     )[whole_tool.id]
     rests, notes = _rests(ctx, chosen)
+    maps = rest_maps(
+        ctx.surface,
+        ctx.an,
+        ctx.an.inside,
+        InShape(ctx.an.domain, outline),
+        whole_tool.radius_mm,
+        threshold_mm=h,
+    )
+    if maps:  # the single raster is not tightened around spots its ball cannot reach either
+        whole_c = _respace(ctx, ctx.an.inside, whole_c, zone_cells(maps, ctx.an))
     for r, c in zip(regions, chosen, strict=True):
         say(
             f"cam: {r.id} {r.kind}: {c.tool.id} raster {c.angle_deg:g} deg, "

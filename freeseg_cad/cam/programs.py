@@ -44,6 +44,7 @@ def _job(
     mesh,
     contours: bool = True,
     comment: str = "",
+    spots: tuple = (),
 ) -> PathJob:
     """A path job over ``shape`` (xy) with passes at ``offsets`` and, optionally, contour passes."""
     a0, a1, _, _ = extent_of(shape, angle)
@@ -68,6 +69,7 @@ def _job(
         tol_mm=ctx.tol_mm(),
         gouge_mm=TOL.gouge_mm,
         comment=comment or f"{name}: {tool.id} D{tool.diameter_mm:g}, raster {angle:g} deg",
+        spots=tuple(spots),
     )
 
 
@@ -83,7 +85,7 @@ def _shape_or_cells(ctx: Context, k: int):
     return shapely.union_all([shapely.box(x - hx, y - hy, x + hx, y + hy) for x, y in zip(X, Y, strict=True)])
 
 
-def region_job(ctx: Context, k: int, c: Choice, whole_spacing: float, mesh) -> PathJob:
+def region_job(ctx: Context, k: int, c: Choice, whole_spacing: float, mesh, spots: tuple = ()) -> PathJob:
     shape = _shape_or_cells(ctx, k)
     _, _, c0, c1 = extent_of(shape, c.angle_deg)
     s = c.stepover_mm if math.isfinite(c.stepover_mm) else whole_spacing
@@ -96,6 +98,7 @@ def region_job(ctx: Context, k: int, c: Choice, whole_spacing: float, mesh) -> P
         angle=c.angle_deg,
         offsets=even_offsets(c0, c1, s),
         mesh=mesh,
+        spots=spots,
     )
 
 

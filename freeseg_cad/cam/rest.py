@@ -20,7 +20,7 @@ from .analysis import Analysis, RestMap, rest_map
 from .library import Tool, ToolLibrary
 from .results import RestFigures
 
-__all__ = ["tight_groups", "rest_maps", "rest_figures", "rest_notice"]
+__all__ = ["tight_groups", "rest_maps", "rest_figures", "rest_notice", "zone_cells"]
 
 
 def tight_groups(an: Analysis, sel: np.ndarray, radius_mm: float) -> list[tuple[float, float, float, float]]:
@@ -67,9 +67,20 @@ def rest_figures(
     kmax = float(an.k1[sel & (an.k1 * tool.radius_mm > 1.0)].max(initial=0.0))
     rho = 1.0 / kmax if kmax > 0 else None
     reach = [t for t in library.tools if rho is not None and t.radius_mm <= library.gouge_safety_factor * rho]
+    spots = tuple(m.spot_xy for m in maps if m.spot_xy is not None)
     return RestFigures(
-        area, float(max(m.max_height_mm for m in maps)), reach[-1].radius_mm if reach else None, rho
+        area, float(max(m.max_height_mm for m in maps)), reach[-1].radius_mm if reach else None, rho, spots
     )
+
+
+def zone_cells(maps: list[RestMap], an: Analysis) -> np.ndarray:
+    """The analysis grid's cells whose centres fall in a rest map's zone, (nx, ny) bool."""
+    X, Y = np.meshgrid(an.xs, an.ys, indexing="ij")
+    xy = np.column_stack([X.ravel(), Y.ravel()])
+    out = np.zeros(len(xy), bool)
+    for m in maps:
+        out |= m.contains(xy)
+    return out.reshape(X.shape)
 
 
 def rest_notice(region_id: str, rest: RestFigures, tool: Tool, library: ToolLibrary) -> Notice:

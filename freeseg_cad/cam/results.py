@@ -40,20 +40,26 @@ class RestFigures:
     Attributes
     ----------
     area_mm2 : float
-        Area (in xy) where the ball leaves more than the target scallop height.
+        Area (in xy) where the finish may exceed the target scallop: the spots where the ball's
+        closing of the surface leaves more than the target, grown by the ball radius (the raster's
+        spacing is not tightened for the cells around them that the ball barely fits).
     max_height_mm : float
-        The most material left there (the ball's closing of the surface: a geometric bound).
+        The most material left there (the ball's closing of the surface on a fine grid: an upper
+        bound within about the spot's rim slope times that grid of the exact closing).
     ball_radius_mm : float or None
         The largest ball of the library that reaches it (gouge-free at its tightest concave
         radius), None if none does.
     min_radius_mm : float or None
         The tightest concave radius in the rest area.
+    spots : tuple of (x, y)
+        Per rest spot, where the ball's tip best lowers it (the region's program plunges there).
     """
 
     area_mm2: float = 0.0
     max_height_mm: float = 0.0
     ball_radius_mm: float | None = None
     min_radius_mm: float | None = None
+    spots: tuple = ()
 
 
 @dataclass(frozen=True)
