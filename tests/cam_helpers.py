@@ -116,8 +116,9 @@ class ZMap:
         ys = self.y0 + np.arange(ny) * self.cell
         return np.meshgrid(xs, ys, indexing="ij")
 
-    def cut(self, prog, *, rapids: bool = False, chunk: int = 4000) -> None:
-        """Stamp the ball every half cell along the program's moves (fed moves, and rapids if asked)."""
+    def cut(self, prog, *, rapids: bool = False, chunk: int = 2000, err_mm: float = 5e-4) -> None:
+        """Stamp the ball along the program's moves (fed moves, and rapids if asked), at a spacing
+        whose envelope between two stamps is within ``err_mm`` of the swept ball (ds^2 / 8R)."""
         R = prog.tool.radius_mm
         a, b = prog.xyz[:-1], prog.xyz[1:]
         sel = np.ones(len(a), bool) if rapids else prog.kind != RAPID
@@ -131,7 +132,7 @@ class ZMap:
             & (hi[:, 1] >= self.y0 - R)
             & (lo[:, 1] <= y1 + R)
         )
-        pts = sample_moves(a[sel], b[sel], 0.5 * self.cell)
+        pts = sample_moves(a[sel], b[sel], min(math.sqrt(8.0 * R * err_mm), 0.5 * R))
         pts = pts[
             (pts[:, 0] >= self.x0 - R)
             & (pts[:, 0] <= x1 + R)

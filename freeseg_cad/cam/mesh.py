@@ -59,6 +59,15 @@ class SurfaceMesh:
     def n_triangles(self) -> int:
         return int(len(self.triangles))
 
+    def within(self, shape) -> SurfaceMesh:
+        """The triangles that meet a shapely xy shape (the part's outline): outside it the fitted
+        surface is an extrapolation the ball must not rest on."""
+        import shapely
+
+        tri = shapely.polygons(self.vertices[self.triangles][:, :, :2])
+        keep = shapely.intersects(shape, tri)
+        return SurfaceMesh(self.vertices, self.triangles[keep], self.tol_mm, self.lift_mm, self.below_mm)
+
 
 def _delaunay(xy: np.ndarray) -> np.ndarray:
     from scipy.spatial import Delaunay

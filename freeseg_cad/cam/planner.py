@@ -350,6 +350,8 @@ def _with_paths(
     mesh = build_surface_mesh(
         ctx.surface, tol_mm=max(TOL.mesh * ctx.h, 1e-4), max_edge_mm=min(2.0, span / 10)
     )
+    if ctx.outline is not None:
+        mesh = mesh.within(ctx.part)
     say(
         f"cam: mesh {mesh.n_triangles} triangles, chord error {mesh.tol_mm * 1e3:.1f} µm, lifted "
         f"{mesh.lift_mm * 1e3:.1f} µm"

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .raster import rotate
+from .raster import rotate, unrotate
 
 __all__ = [
     "PERPENDICULAR_DEG",
@@ -201,8 +201,24 @@ def _rings(shape) -> list[np.ndarray]:
     return rings
 
 
+def _on_pass(ac0, ac1, sin_to_pass, pass_offsets, on_pass_mm, shape, angle_deg) -> np.ndarray:
+    """Edges parallel to the passes along which a pass runs inside the shape (within ``on_pass_mm``)."""
+    import shapely
+
+    mid = 0.5 * (ac0 + ac1)
+    k = np.abs(mid[:, 1][:, None] - pass_offsets[None, :]).argmin(axis=1)
+    near = np.abs(mid[:, 1] - pass_offsets[k]) < on_pass_mm
+    cand = (sin_to_pass < 0.02) & near
+    if not cand.any():
+        return cand
+    # the pass must run on the shape's side of the edge (not just beyond it, in a hole)
+    q = unrotate(np.column_stack([mid[cand, 0], pass_offsets[k[cand]]]), angle_deg)
+    cand[cand] = shapely.intersects_xy(shape, q[:, 0], q[:, 1])
+    return cand
+
+
 def _pieces(
-    ring: np.ndarray, angle_deg: float, pass_offsets: np.ndarray, on_pass_mm: float
+    ring: np.ndarray, angle_deg: float, pass_offsets: np.ndarray, on_pass_mm: float, shape
 ) -> list[np.ndarray]:
     """Maximal runs of a closed ring's edges that need a contour (not ~perpendicular, not on a pass)."""
     d = np.diff(ring, axis=0)
@@ -212,10 +228,7 @@ def _pieces(
         sin_to_pass = np.abs(ac1[:, 1] - ac0[:, 1]) / length
     need = (length > 1e-9) & (sin_to_pass < math.sin(math.radians(PERPENDICULAR_DEG)))
     if len(pass_offsets):
-        mid_c = 0.5 * (ac0[:, 1] + ac1[:, 1])
-        near = np.abs(mid_c[:, None] - pass_offsets[None, :]).min(axis=1)
-        on_pass = (sin_to_pass < 0.02) & (near < on_pass_mm)
-        need &= ~on_pass
+        need &= ~_on_pass(ac0, ac1, sin_to_pass, pass_offsets, on_pass_mm, shape, angle_deg)
     if not need.any():
         return []
     if need.all():
@@ -269,7 +282,7 @@ def contour_polylines(
     offsets = np.asarray(pass_offsets, float)
     out = []
     for ring in _rings(inner):
-        for piece in _pieces(ring, angle_deg, offsets, on_pass_mm):
+        for piece in _pieces(ring, angle_deg, offsets, on_pass_mm, shape):
             if np.linalg.norm(np.diff(piece, axis=0), axis=1).sum() >= min_length_mm:
                 out.append(piece)
     return out
