@@ -76,16 +76,15 @@ def adaptive_offsets(
     floor = np.maximum(D, res)
     offs = [c0]
     cur = c0
+    k = int(math.ceil(cap_mm / res)) + 1
     while cur < c1 - 1e-9:
-        s = cap_mm
-        for _ in range(50):  # the largest s with s <= min D over [cur, cur + s]
-            i0 = int((cur - c0) / res)
-            i1 = min(nb - 1, int(math.ceil((cur + s - c0) / res)))
-            s_new = float(floor[i0 : i1 + 1].min())
-            if s_new >= s - 1e-12:
-                break
-            s = s_new
-        cur = min(c1, cur + s)
+        # the largest s with s <= min D over [cur, cur + s]: reaching into bin j needs the running
+        # minimum of D up to j, so s = max over j of min(far edge of j, running min up to j)
+        i0 = int((cur - c0) / res)
+        run = np.minimum.accumulate(floor[i0 : min(nb, i0 + k)])
+        edge = c0 + (np.arange(i0, i0 + len(run)) + 1) * res - cur
+        s = float(min(cap_mm, np.minimum(edge, run).max()))
+        cur = min(c1, cur + max(s, res))
         offs.append(cur)
     return np.asarray(offs)
 

@@ -62,22 +62,37 @@ def _initial_samples(dropper, p0, p1, L, step_mm):
     return seg, t, z
 
 
-def _open_intervals(seg, z, tol_s, gouge_s, finite: bool) -> np.ndarray:
-    """Which consecutive-sample intervals need a midpoint test (bool per interval)."""
+def _refine_round(seg, t, z, L, tol_s, gouge_s, min_step_mm) -> np.ndarray:
+    """Intervals (between consecutive samples, sorted by segment and t) whose chord may be off the
+    dropped path by more than the tolerance of its side, from the discrete curvature at its ends.
+
+    At an interior sample the deviation from its neighbours' chord ``dev`` over spans ``l1, l2``
+    gives the curvature ``2 dev / (l1 l2)``; an interval of length ``l`` between two samples is off
+    its chord by at most about ``4 k l^2 / 8`` with ``k`` the larger curvature at its ends (see the
+    factor's note below), on the gouge side
+    where the path bulges up (the chord dips under it) and on the material side where it sags. An
+    interval with no such sample at either end (a segment of two samples) is tested anyway.
+    """
+    s = t * L[seg]
     same = seg[1:] == seg[:-1]
-    if not finite:
-        same[:] = False
-        return same
-    if len(z) > 2:
-        # an interior interval is predictable where the second differences next to it are small: a
-        # parabola's chord is off by d2 / 8 (and a chord below a convex path is a dip: stricter)
-        d2 = np.zeros(len(z))
-        inner = np.zeros(len(z), bool)
-        inner[1:-1] = (seg[1:-1] == seg[:-2]) & (seg[1:-1] == seg[2:])
-        d2[1:-1] = np.abs(z[:-2] - 2 * z[1:-1] + z[2:])
-        ok = inner[:-1] & inner[1:] & (np.maximum(d2[:-1], d2[1:]) <= min(tol_s, 8.0 * gouge_s))
-        same &= ~ok
-    return same
+    ln = np.where(same, s[1:] - s[:-1], 0.0)
+    kap = np.full(len(z), np.nan)
+    inner = np.zeros(len(z), bool)
+    inner[1:-1] = same[:-1] & same[1:]
+    i = np.flatnonzero(inner)
+    l1, l2 = ln[i - 1], ln[i]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        chord = z[i - 1] + (z[i + 1] - z[i - 1]) * l1 / (l1 + l2)
+        kap[i] = 2.0 * (z[i] - chord) / (l1 * l2)
+    k0, k1 = kap[:-1], kap[1:]
+    unknown = np.isnan(k0) & np.isnan(k1)  # (an end interval uses its inner end)
+    up = np.fmax(np.fmax(k0, k1), 0.0)  # bulging up: the chord dips under the path
+    down = np.fmax(np.fmax(-k0, -k1), 0.0)
+    # x 4: a bend concentrated inside the interval shows at its ends' 3-point estimates spread over
+    # twice its length, and a kink's chord is off by L dtheta / 4 against the estimate's L dtheta / 16
+    dev2 = ln * ln / 2.0
+    need = (up * dev2 > gouge_s) | (down * dev2 > tol_s) | (unknown & (ln > 0))
+    return same & need & (0.5 * ln > min_step_mm)
 
 
 def drop_segments(
@@ -88,7 +103,7 @@ def drop_segments(
     step_mm: float,
     tol_mm: float,
     gouge_mm: float | None = None,
-    min_step_mm: float = 0.02,
+    min_step_mm: float = 0.01,
     simplify: bool = True,
 ) -> list[np.ndarray]:
     """Tool-tip polylines along straight xy segments.
@@ -127,29 +142,15 @@ def drop_segments(
     half = 0.5 if simplify else 1.0
     tol_s, gouge_s = half * tol_mm, half * gouge_mm
     seg, t, z = _initial_samples(dropper, p0, p1, L, step_mm)
-    segs, ts, zs = [seg], [t], [z]
-    same = _open_intervals(seg, z, tol_s, gouge_s, bool(np.isfinite(tol_mm)))
-    iv = [seg[:-1][same], t[:-1][same], t[1:][same], z[:-1][same], z[1:][same]]
-    while len(iv[0]):
-        s_, t0, t1, z0, z1 = iv
-        tm = 0.5 * (t0 + t1)
-        zm = dropper.drop(p0[s_] + (p1 - p0)[s_] * tm[:, None])
-        segs.append(s_)
-        ts.append(tm)
-        zs.append(zm)
-        dev = zm - 0.5 * (z0 + z1)  # > 0: the chord dips below the dropped path
-        again = ((dev > 4.0 * gouge_s) | (-dev > 2.0 * tol_s)) & (0.5 * (t1 - t0) * L[s_] > min_step_mm)
-        s_, t0, t1, z0, z1, tm, zm = (x[again] for x in (s_, t0, t1, z0, z1, tm, zm))
-        iv = [
-            np.concatenate([s_, s_]),
-            np.concatenate([t0, tm]),
-            np.concatenate([tm, t1]),
-            np.concatenate([z0, zm]),
-            np.concatenate([zm, z1]),
-        ]
-    seg, t, z = np.concatenate(segs), np.concatenate(ts), np.concatenate(zs)
-    order = np.lexsort((t, seg))
-    seg, t, z = seg[order], t[order], z[order]
+    if np.isfinite(tol_mm):
+        for _ in range(40):
+            need = _refine_round(seg, t, z, L, tol_s, gouge_s, min_step_mm)
+            if not need.any():
+                break
+            idx = np.flatnonzero(need)
+            sm, tm = seg[idx], 0.5 * (t[idx] + t[idx + 1])
+            zm = dropper.drop(p0[sm] + (p1 - p0)[sm] * tm[:, None])
+            seg, t, z = np.insert(seg, idx + 1, sm), np.insert(t, idx + 1, tm), np.insert(z, idx + 1, zm)
     bounds = np.flatnonzero(np.diff(seg)) + 1
     out = []
     for i, (tt, zz) in enumerate(zip(np.split(t, bounds), np.split(z, bounds), strict=True)):
