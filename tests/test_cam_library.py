@@ -233,6 +233,30 @@ def test_machine_missing_key_and_plunge_above_clearance(tmp_path):
     check(e, p, line=line_of(text, "plunge_mm"), words=("plunge_mm", "clearance_mm"))
 
 
+@pytest.mark.parametrize(
+    ("line", "key"),
+    [
+        ("max_acceleration_mm_s2 = 0", "max_acceleration_mm_s2"),
+        ("junction_deviation_mm = -0.1", "junction_deviation_mm"),
+    ],
+)
+def test_bad_time_model_values(tmp_path, line, key):
+    text = GOOD_MACHINE + line + "\n"
+    p = write(tmp_path, "m.toml", text)
+    with pytest.raises(InputError) as e:
+        load_machine(p)
+    check(e, p, line=line_of(text, line), words=(f"'{key}'", "out of range"))
+
+
+def test_the_time_model_keys_default_for_older_profiles(tmp_path):
+    m = load_machine(write(tmp_path, "m.toml", GOOD_MACHINE))
+    assert (m.max_acceleration_mm_s2, m.junction_deviation_mm) == (2000.0, 0.01)
+    m = load_machine(
+        write(tmp_path, "m2.toml", GOOD_MACHINE + "max_acceleration_mm_s2 = 500\njunction_deviation_mm = 0\n")
+    )
+    assert (m.max_acceleration_mm_s2, m.junction_deviation_mm) == (500.0, 0.0)
+
+
 def test_zero_tool_change_is_allowed(tmp_path):
     m = load_machine(
         write(tmp_path, "m.toml", GOOD_MACHINE.replace("tool_change_s = 4.0", "tool_change_s = 0"))
