@@ -145,6 +145,11 @@ class CamPlan:
             paths.append(p)
         return paths
 
+    def job_sheet(self) -> dict:
+        """The setup sheet's job data: program order, total time, tool changes, work offset, program
+        zero, safe height, machine, library and material (the manifest's ``machining``)."""
+        return self.machining.to_json()
+
     def setup_rows(self) -> list[dict]:
         """Per region the setup sheet's CAM data (T number, tool, feeds, tolerance, stock, reach,
         position in the order), region order."""
