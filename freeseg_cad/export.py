@@ -353,8 +353,8 @@ def _write_rest(res, man: dict, tmp: Path, csv_done: Background, assembly, pages
         (tmp / "regions").mkdir()
         for i, r in enumerate(seg.regions):
             attrs = {"region_id": r.id, "kind": r.kind}
-            if res.cam is not None:  # a null (rest_ball_radius_mm) has no STEP value: left out
-                attrs.update({k: v for k, v in res.cam.regions[i].cam.items() if v is not None})
+            if res.cam is not None:  # a null (rest_ball_radius_mm) has no STEP real: the string "None"
+                attrs.update({k: "None" if v is None else v for k, v in res.cam.regions[i].cam.items()})
             write_region_step(tmp / "regions" / f"{r.id}.step", r.shape, name=r.id,
                               rgb=KIND_COLOURS[r.kind], attributes=attrs)
         assembly.wait()
