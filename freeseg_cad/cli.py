@@ -50,12 +50,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     w = sub.add_parser("workpiece", help="write a parametric test surface as a CMM-style cloud")
     w.add_argument("name", help="peaks, saddle, bumps or paper")
-    w.add_argument("-o", "--output", required=True, metavar="CLOUD.txt", help="cloud file to write (x y z text)")
+    w.add_argument("-o", "--output", required=True, metavar="CLOUD.txt", help="cloud file to write (x y z)")
     w.add_argument("--size-mm", type=_positive("--size-mm"), default=100.0, help="edge length (default 100)")
-    w.add_argument("--pitch-mm", type=_positive("--pitch-mm"), default=None, help="grid pitch (default 1 mm)")
-    w.add_argument("--noise-mm", type=_nonneg("--noise-mm"), default=0.0035, help="z noise sigma (default 0.0035)")
+    w.add_argument("--pitch-mm", type=_positive("--pitch-mm"), default=None,
+                   help="grid pitch (default 1 mm), ring or line spacing (default 0.5 mm)")
+    w.add_argument("--noise-mm", type=_nonneg("--noise-mm"), default=0.0035,
+                   help="z noise sigma (default 0.0035)")
     w.add_argument("--seed", type=int, default=0)
-    w.add_argument("--scattered", action="store_true", help="random (x, y) instead of a grid")
+    w.add_argument("--scattered", action="store_true", help="random (x, y): the same as --pattern scattered")
+    w.add_argument("--pattern", choices=("grid", "rings", "lines", "scattered"), default=None,
+                   help="grid (default), rings (CMM circles), lines (laser line scanner) or scattered")
+    w.add_argument("--outline", choices=("square", "disc", "L", "holes"), default="square",
+                   help="square (default), disc (round part), L (L-shaped plate), holes (plate with holes)")
+    w.add_argument("--along-mm", type=_positive("--along-mm"), default=None,
+                   help="spacing along a ring (default: the ring spacing) or a line (a tenth of the spacing)")
+    w.add_argument("--jitter-mm", type=_nonneg("--jitter-mm"), default=None,
+                   help="xy jitter sigma (default: a tenth of the line spacing for lines, else 0)")
+    w.add_argument("--points", type=int, default=None, help="points of a scattered cloud (default: as the grid)")
     w.add_argument("--step", metavar="SOLID.step", help="also write the solid workpiece (block, free-form top)")
     w.add_argument("--truth", metavar="TRUTH.npz", help="also write exact x, y, K, H, k1, k2, cls per point")
     w.add_argument("--verbose", action="store_true")
@@ -69,11 +80,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scallop-mm", type=_positive("--scallop-mm"), default=0.05)
     s.add_argument("--tools", metavar="TOOLS.toml", default=None, help="tool library (or preset: default, paper)")
     s.add_argument("--machine", metavar="MACHINE.toml", default=None, help="machine profile (or preset)")
+    s.add_argument("--outline", choices=("data", "box"), default="data",
+                   help="data (default): the regions tile the measured part's outline, found from the samples "
+                        "(round parts, holes); box: the samples' bounding rectangle")
     s.add_argument("--no-toolpaths", action="store_true", help="skip tool paths and the comparison")
     s.add_argument("--solid", action="store_true", help="put the workpiece block into assembly.step")
     s.add_argument("--smoothing", type=_nonneg("--smoothing"), default=None,
                    help="fixed relative smoothing of the fit (default: chosen by GCV)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--workers", default="auto", metavar="N|auto|dask://HOST:PORT",
+                   help="where independent jobs run: 1 = this process only, N worker processes (default: one "
+                        "per CPU), or a Dask scheduler")
     s.add_argument("--force", action="store_true", help="replace a non-empty OUTDIR (after success)")
     s.add_argument("--no-report", action="store_true", help="skip report.html and plots/")
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -82,6 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="rebuild report.html and plots/ of an OUTDIR")
     r.add_argument("outdir")
     r.add_argument("--verbose", action="store_true")
+
+    c = sub.add_parser("check", help="check an OUTDIR against its format (tiling, areas, STEP, attributes)")
+    c.add_argument("outdir")
+    c.add_argument("--truth", metavar="TRUTH.npz", help="also compare the kinds with exact ones (freeseg workpiece --truth)")
+    c.add_argument("--no-geometry", action="store_true", help="skip reading the STEP files back")
+    c.add_argument("--verbose", action="store_true")
     return p
 
 
@@ -98,13 +121,15 @@ def _cmd_workpiece(a) -> int:
     from .workpieces import sample_points, workpiece
 
     wp = workpiece(a.name, a.size_mm)
-    pts = sample_points(wp, pitch_mm=a.pitch_mm, noise_mm=a.noise_mm, seed=a.seed, scattered=a.scattered)
+    if a.points is not None and a.points < 1:
+        raise InputError(f"--points {a.points}: give a positive number of points")
+    pts = sample_points(wp, pattern=a.pattern, outline=a.outline, pitch_mm=a.pitch_mm, along_mm=a.along_mm,
+                        noise_mm=a.noise_mm, jitter_mm=a.jitter_mm, seed=a.seed, scattered=a.scattered,
+                        n_points=a.points)
     out = Path(a.output)
     if out.is_dir():
         raise InputError(f"{out}: is a folder; give a file name for the cloud")
-    header = (f"# freeseg workpiece {a.name}: size {a.size_mm:g} mm, pitch {a.pitch_mm or min(1.0, a.size_mm / 100):g} mm, "
-              f"noise {a.noise_mm:g} mm, seed {a.seed}{', scattered' if a.scattered else ''}\n")
-    _write_cloud(out, pts, header)
+    _write_cloud(out, pts, _workpiece_header(a))
     if a.truth:
         c = wp.curvature(pts[:, 0], pts[:, 1])
         cls = np.where(c.K < 0, 2, np.where(c.H > 0, 1, 0))
@@ -112,10 +137,23 @@ def _cmd_workpiece(a) -> int:
         np.savez_compressed(tmp, x=pts[:, 0], y=pts[:, 1], K=c.K, H=c.H, k1=c.k1, k2=c.k2, cls=cls)
         os.replace(tmp, a.truth)
     if a.step:
-        _write_workpiece_step(wp, a.pitch_mm, Path(a.step))
+        _write_workpiece_step(wp, a.pitch_mm if a.pattern in (None, "grid") else None, Path(a.step))
     print(f"freeseg: wrote {len(pts)} points to {out}" + (f" and the solid to {a.step}" if a.step else ""),
           file=sys.stderr)
     return 0
+
+
+def _workpiece_header(a) -> str:
+    """The cloud's comment line (unchanged for grids on the square, as before patterns existed)."""
+    pattern = "scattered" if a.scattered else (a.pattern or "grid")
+    extra = ", scattered" if pattern == "scattered" else ""
+    if pattern in ("rings", "lines"):
+        extra = f", {pattern}" + (f" {a.along_mm:g} mm along" if a.along_mm else "")
+    if a.outline != "square":
+        extra += f", outline {a.outline}"
+    pitch = a.pitch_mm or {"rings": 0.5, "lines": 0.5}.get(pattern, 1.0) * min(1.0, a.size_mm / 100)
+    return (f"# freeseg workpiece {a.name}: size {a.size_mm:g} mm, pitch {pitch:g} mm, "
+            f"noise {a.noise_mm:g} mm, seed {a.seed}{extra}\n")
 
 
 def _write_cloud(path: Path, pts, header: str) -> None:
@@ -156,19 +194,26 @@ def _write_workpiece_step(wp, pitch_mm, path: Path) -> None:
 
 
 def _cmd_segment(a) -> int:
+    from .executor import open_executor, parse_workers
     from .export import check_outdir_target
     from .pipeline import segment
     from .progress import Progress
 
     check_outdir_target(a.output, force=a.force)  # fail before the work, not after it
+    workers = parse_workers(a.workers)
     prog = Progress(total=9, enabled=not a.quiet)
     try:
-        res = segment(a.cloud, clusters=a.clusters, boundary=a.boundary, scallop_mm=a.scallop_mm,
-                      tools=a.tools, machine=a.machine, toolpaths=not a.no_toolpaths,
-                      smoothing=a.smoothing, seed=a.seed, progress=prog)
-        res.export(a.output, force=a.force, solid=a.solid, report=not a.no_report, progress=prog)
+        with open_executor(workers) as ex:
+            res = segment(a.cloud, clusters=a.clusters, boundary=a.boundary, scallop_mm=a.scallop_mm,
+                          tools=a.tools, machine=a.machine, toolpaths=not a.no_toolpaths,
+                          smoothing=a.smoothing, seed=a.seed, progress=prog, executor=ex, solid=a.solid,
+                          outline=a.outline)
+            res.export(a.output, force=a.force, solid=a.solid, report=not a.no_report, progress=prog,
+                       executor=ex)
     finally:
         prog.close()
+    for notice in res.notices:
+        print(notice.line(), file=sys.stderr)
     if not a.quiet:
         c = res.cam.comparison if res.cam is not None else None
         msg = f"freeseg: {len(res.regions)} regions written to {a.output}"
@@ -186,16 +231,34 @@ def _cmd_report(a) -> int:
     return 0
 
 
+def _cmd_check(a) -> int:
+    from .check import check_outdir
+    from .errors import InputError
+
+    if a.truth and not Path(a.truth).is_file():
+        raise InputError(f"{a.truth}: no such truth file; write one with freeseg workpiece ... --truth")
+    rep = check_outdir(a.outdir, truth=a.truth, geometry=not a.no_geometry)
+    for line in rep.lines():
+        print(line)
+    if rep.figures:
+        print("figures: " + ", ".join(f"{k} {v:.6g}" for k, v in rep.figures.items()))
+    verdict = "passes" if rep.ok else "FAILS"
+    print(f"freeseg check: {a.outdir} {verdict}")
+    return 0 if rep.ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``freeseg`` console script."""
     from .errors import FreesegError
+    from .executor import WorkerCrashed
 
     parser = build_parser()
     a = parser.parse_args(argv)
     verbose = getattr(a, "verbose", False)
     try:
-        fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report}[a.command]
-        from .workers import sigterm_as_interrupt
+        fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report,
+              "check": _cmd_check}[a.command]
+        from .executor import sigterm_as_interrupt
 
         with sigterm_as_interrupt():  # for the whole command, like Ctrl-C: one line, exit 130
             return fn(a)
@@ -207,6 +270,14 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write("freeseg: interrupted; nothing was written\n")
         return 130
     except BrokenPipeError:
+        return 1
+    except WorkerCrashed as exc:
+        if verbose:
+            import traceback
+
+            traceback.print_exc()
+        sys.stderr.write(f"freeseg: internal error: {exc}; this is a fault of freeseg_cad or a library it uses, "
+                         "not of the input (rerun with --workers 1 --verbose for details)\n")
         return 1
     except Exception as exc:  # an internal failure: say so, trace only on request
         if verbose:
