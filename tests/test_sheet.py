@@ -85,7 +85,13 @@ def test_cam_plan_columns_when_present(run, tmp_path):
     """T number, plunge feed, tolerance, stock to leave, flute length, rest areas, the verification
     and the job's datum and material, when the CAM plan and the simulation provide them."""
     _, _, m = run
-    plain, _ = _sheet(m, tmp_path, "plain.csv")
+    bare = json.loads(json.dumps(m))  # without the CAM plan's extras (the cam branch provides them)
+    bare["machining"] = None
+    for r in bare["regions"]:
+        for k in ("tool_number", "plunge_feed_mm_min", "tolerance_mm", "stock_to_leave_mm", "min_flute_length_mm",
+                  "min_stickout_mm", "rest_area_mm2", "rest_max_height_mm", "rest_ball_radius_mm"):
+            r["cam"].pop(k, None)
+    plain, _ = _sheet(bare, tmp_path, "plain.csv")
     assert not {"plunge_feed_mm_min", "verified", "work_offset", "material"} & set(plain)
     m = json.loads(json.dumps(m))
     ids = [r["id"] for r in m["regions"]]

@@ -293,7 +293,8 @@ def rest_map(
     threshold_mm : float
         Residual above which a cell is rest material (the planner uses the target scallop height).
     pitch_mm : float, optional
-        Grid cell (default ``R / 10``, at most 0.05 mm).
+        Grid cell (default ``R / 10``, at most 0.05 mm, but at least ``R / 25`` so that the ball's
+        footprint stays a few thousand cells).
 
     Notes
     -----
@@ -302,7 +303,7 @@ def rest_map(
     from the best position at about the rim's slope, so the bound is within ``slope * pitch`` of
     the exact value (tested against a brute-force closing).
     """
-    p = float(pitch_mm or min(radius_mm / 10.0, 0.05))
+    p = float(pitch_mm or max(radius_mm / 25.0, min(radius_mm / 10.0, 0.05)))
     dx0, dx1, dy0, dy1 = surface.domain
     g = 2.0 * radius_mm  # the closing at a point reads the surface up to 2 R away
     x0, x1 = max(bbox[0] - g, dx0), min(bbox[1] + g, dx1)

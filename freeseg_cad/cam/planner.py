@@ -48,7 +48,7 @@ from .library import Machine, Tool, ToolLibrary
 from .mesh import build_surface_mesh
 from .plan import CamPlan, RegionPlan
 from .programs import big_tool_jobs, constant_scallop_job, region_job, run_jobs, whole_job
-from .rest import rest_figures, rest_maps, rest_notice, zone_cells
+from .rest import covered_by_neighbours, rest_figures, rest_maps, rest_notice, zone_cells
 from .results import Comparison, Machining, RegionCam, RestFigures
 from .shapes import InRegion, InShape
 
@@ -161,12 +161,20 @@ def _respace(ctx: Context, cells: np.ndarray, c: Choice, zone: np.ndarray) -> Ch
 
 
 def _rests(ctx: Context, chosen: list[Choice]) -> tuple[list[RestFigures], list[Notice]]:
-    """Rest figures and notices per region; ``chosen`` is respaced in place where a region has rest."""
+    """Rest figures and notices per region; ``chosen`` is respaced in place where a region has rest.
+    A tight spot on a region's edge that a neighbour's smaller ball finishes is no rest."""
     rests, notes = [], []
+    covered = covered_by_neighbours(ctx.an, [c.tool.radius_mm for c in chosen])
     for k, (r, c) in enumerate(zip(ctx.regions, chosen, strict=True)):
         sel = ctx.cells(k)
         maps = rest_maps(
-            ctx.surface, ctx.an, sel, InRegion(ctx.locate, k), c.tool.radius_mm, threshold_mm=ctx.h
+            ctx.surface,
+            ctx.an,
+            sel,
+            InRegion(ctx.locate, k),
+            c.tool.radius_mm,
+            threshold_mm=ctx.h,
+            covered=covered[k],
         )
         rest = rest_figures(maps, ctx.an, sel, c.tool, ctx.lib)
         rests.append(rest)

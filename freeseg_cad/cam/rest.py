@@ -20,7 +20,7 @@ from .analysis import Analysis, RestMap, rest_map
 from .library import Tool, ToolLibrary
 from .results import RestFigures
 
-__all__ = ["tight_groups", "rest_maps", "rest_figures", "rest_notice", "zone_cells"]
+__all__ = ["tight_groups", "rest_maps", "covered_by_neighbours", "rest_figures", "rest_notice", "zone_cells"]
 
 
 def tight_groups(an: Analysis, sel: np.ndarray, radius_mm: float) -> list[tuple[float, float, float, float]]:
@@ -48,13 +48,49 @@ def tight_groups(an: Analysis, sel: np.ndarray, radius_mm: float) -> list[tuple[
 
 
 def rest_maps(
-    surface: BSplineSurface, an: Analysis, sel: np.ndarray, area, radius_mm: float, *, threshold_mm: float
+    surface: BSplineSurface,
+    an: Analysis,
+    sel: np.ndarray,
+    area,
+    radius_mm: float,
+    *,
+    threshold_mm: float,
+    covered: np.ndarray | None = None,
 ) -> list[RestMap]:
-    """The rest maps of the tight groups of an area (see the module notes)."""
+    """The rest maps of the tight groups of an area (see the module notes).
+
+    ``covered`` : (nx, ny) bool, optional
+        Cells another program's ball finishes (a neighbour's smaller ball that fits there and comes
+        within its radius): they are no rest material of this area.
+    """
+    if covered is not None and covered.any():
+        from .baselines import CellMask
+        from .shapes import InAll
+
+        sel = sel & ~covered
+        free = CellMask(an.xs[0] - 0.5 * an.px, an.ys[0] - 0.5 * an.py, an.px, an.py, ~covered)
+        area = InAll((area, free))
     return [
         rest_map(surface, area, box, radius_mm, threshold_mm=threshold_mm)
         for box in tight_groups(an, sel, radius_mm)
     ]
+
+
+def covered_by_neighbours(an: Analysis, radii: list[float]) -> list[np.ndarray]:
+    """Per region, its cells that another region's ball (radius ``radii[j]``) fits and comes within
+    its radius of (the neighbour's contour runs on the shared boundary), (nx, ny) bool each."""
+    from scipy import ndimage
+
+    reach = []
+    for j, R in enumerate(radii):
+        it = max(1, int(0.9 * R / max(an.px, an.py)))
+        near = ndimage.binary_dilation(an.labels == j, iterations=it)
+        reach.append(near & (an.k1 * R <= 1.0))
+    out = []
+    for k in range(len(radii)):
+        others = [reach[j] for j in range(len(radii)) if j != k]
+        out.append(np.logical_or.reduce(others) & (an.labels == k) if others else np.zeros_like(an.inside))
+    return out
 
 
 def rest_figures(

@@ -105,6 +105,9 @@ def _voronoi_shapes(locator, n_regions: int, part) -> list:
     pad = 10.0 * max(x1 - x0, y1 - y0, 1.0)
     frame = shapely.box(x0 - pad, y0 - pad, x1 + pad, y1 + pad)
     cells = list(shapely.voronoi_polygons(shapely.multipoints(sites), extend_to=frame, ordered=True).geoms)
+    # GEOS can return a bow-tie cell where four or more sites are (nearly) cocircular: made valid, its
+    # two lobes are the same cell
+    cells = [c if c.is_valid else shapely.make_valid(c) for c in cells]
     if len(cells) != len(sites):  # repeated sites: map each cell to a site it holds
         owner = np.full(len(cells), -1)
         for i, c in enumerate(cells):
@@ -116,8 +119,19 @@ def _voronoi_shapes(locator, n_regions: int, part) -> list:
     out = []
     for k in range(n_regions):
         mine = [c for c, r in zip(cells, region_of_cell, strict=True) if r == k]
-        out.append(shapely.intersection(shapely.union_all(mine), part) if mine else shapely.Polygon())
+        out.append(shapely.intersection(_union(mine), part) if mine else shapely.Polygon())
     return out
+
+
+def _union(polys: list):
+    """The union of many Voronoi cells (a floating overlay that failed on near-degenerate cells is
+    redone snapped to 1e-7 mm)."""
+    import shapely
+
+    try:
+        return shapely.union_all(polys)
+    except shapely.errors.GEOSException:
+        return shapely.union_all(polys, grid_size=1e-7)
 
 
 def _traced_shapes(locate, n_regions: int, part, pitch_mm: float) -> list:
