@@ -105,6 +105,16 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--truth", metavar="TRUTH.npz", help="also compare the kinds with exact ones (freeseg workpiece --truth)")
     c.add_argument("--no-geometry", action="store_true", help="skip reading the STEP files back")
     c.add_argument("--verbose", action="store_true")
+
+    v = sub.add_parser("verify", help="simulate OUTDIR's G-code on its fitted surface: exit 0 pass, 1 fail")
+    v.add_argument("outdir")
+    v.add_argument("--cell-mm", type=_positive("--cell-mm"), default=None,
+                   help="z-map node spacing (default: from the scallop and the smallest ball)")
+    v.add_argument("--png", metavar="MAP.png", default=None, help="also write the residual-material map")
+    v.add_argument("--json", action="store_true", help="print the manifest's verification object instead")
+    v.add_argument("--workers", default="auto", metavar="N|auto|dask://HOST:PORT",
+                   help="where the programs are simulated (as for segment)")
+    v.add_argument("--verbose", action="store_true")
     return p
 
 
@@ -247,6 +257,26 @@ def _cmd_check(a) -> int:
     return 0 if rep.ok else 1
 
 
+def _cmd_verify(a) -> int:
+    import json
+
+    from .executor import open_executor, parse_workers
+    from .verify import render_residual, verify_outdir
+    from .verify.outdir import report_lines
+
+    with open_executor(parse_workers(a.workers)) as ex:
+        ver = verify_outdir(a.outdir, cell_mm=a.cell_mm, executor=ex)
+    if a.png:
+        render_residual(ver, a.png)
+    if a.json:
+        print(json.dumps(ver.to_json(), indent=2, allow_nan=False))
+    else:
+        print("\n".join(report_lines(ver)))
+    for n in ver.notices:
+        print(n.line(), file=sys.stderr)
+    return 0 if ver.passed else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``freeseg`` console script."""
     from .errors import FreesegError
@@ -257,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     verbose = getattr(a, "verbose", False)
     try:
         fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report,
-              "check": _cmd_check}[a.command]
+              "check": _cmd_check, "verify": _cmd_verify}[a.command]
         from .executor import sigterm_as_interrupt
 
         with sigterm_as_interrupt():  # for the whole command, like Ctrl-C: one line, exit 130
