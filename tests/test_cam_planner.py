@@ -278,11 +278,12 @@ def test_every_tool_is_gouge_free_against_the_exact_curvature(peaks):
         assert rp.cam["tool_type"] == "ball"
     whole_r = plan.whole.cam["tool_diameter_mm"] / 2
     assert whole_r <= 1 / k1.max()
-    # the baseline is the largest gouge-free ball everywhere
+    # the baseline is the largest gouge-free ball everywhere (at the regions' points and between them)
     lib = load_tools("default")
     bigger = [t for t in lib.tools if t.radius_mm > whole_r]
     rmin = min(r.min_radius_of_curvature_mm for r in regions if r.min_radius_of_curvature_mm)
-    assert all(t.radius_mm > lib.gouge_safety_factor * rmin for t in bigger)
+    rho = min(rmin, 1 / k1.max())
+    assert all(t.radius_mm > lib.gouge_safety_factor * rho * 0.98 for t in bigger)
     assert plan.comparison is None and all(r.toolpath is None for r in plan.regions)
 
 
@@ -321,8 +322,18 @@ def test_fastest_never_estimated_slower_than_the_whole_surface_tool(peaks):
     assert seg < plan.whole.estimate_s
     largest = plan_cam(surf, regions, locate, scallop_mm=0.05, toolpaths=False, choice="largest")
     lib = load_tools("default")
-    for r, reg in zip(largest.regions, regions, strict=True):
-        assert r.tool == gouge_free_tools(lib, reg.min_radius_of_curvature_mm)[-1]
+    wp = workpiece("peaks", 30.0)
+    xs = (np.arange(180) + 0.5) * 30.0 / 180
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    pts = np.column_stack([X.ravel(), Y.ravel()])
+    k1, owner = wp.curvature(pts[:, 0], pts[:, 1]).k1, locate(pts)
+    for i, (r, reg) in enumerate(zip(largest.regions, regions, strict=True)):
+        # the largest ball that fits the region's points and its surface between them
+        assert r.tool in gouge_free_tools(lib, reg.min_radius_of_curvature_mm)
+        nxt = [t for t in lib.tools if t.radius_mm > r.tool.radius_mm]
+        if nxt:
+            rho = min(reg.min_radius_of_curvature_mm or np.inf, 1 / max(k1[owner == i].max(), 1e-12))
+            assert nxt[0].radius_mm > lib.gouge_safety_factor * rho * 0.95, r.id
 
 
 def test_paper_preset_fastest_is_the_small_ball_and_the_papers_choice_is_slower(peaks):

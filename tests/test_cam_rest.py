@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from cam_helpers import ZMap, ball_clearance, site_regions, surface_from
 
-from freeseg_cad.cam import load_tools, plan_cam
+from freeseg_cad.cam import Tool, ToolLibrary, load_tools, plan_cam
 from freeseg_cad.cam.analysis import ball_residual
 from freeseg_cad.curvature import surface_curvature
 
@@ -70,19 +70,41 @@ def test_the_region_gets_the_smallest_ball_a_rest_area_and_a_notice(part):
     assert "0.25" in note.message and "D1" in note.message and "smaller ball" in note.message
 
 
-def test_the_rest_ball_is_the_largest_that_fits_when_the_library_has_one(part, tmp_path):
+def test_a_spot_the_samples_missed_gets_a_ball_that_fits_it(part, tmp_path):
+    """The region's points say 5 mm (they missed the dimple); its grid cells see 0.25 mm: it takes
+    the 0.4 mm ball that fits, and has no rest."""
     surf, regions, locate = part
     lib = tmp_path / "lib.toml"
     tool = '[[tool]]\nid = "{}"\ndiameter_mm = {}\nflutes = 2\ncutting_speed_m_min = 250.0\n'
     tool += "feed_per_tooth_mm = {}\n"
     lib.write_text('name = "small"\n' + tool.format("B04", 0.4, 0.003) + tool.format("B1", 1.0, 0.008))
-    # the samples missed the spot (min radius 5 mm): the region takes the D1, the grid finds the spot
     blind = [type(r)(r.id, r.kind, r.area_mm2, 5.0) for r in regions]
     plan = plan_cam(surf, blind, locate, tools=lib, scallop_mm=H, toolpaths=False, choice="largest")
     cam = plan.region("R01").cam
-    assert cam["tool_id"] == "B1" and cam["rest_area_mm2"] > 0.01
-    assert cam["rest_ball_radius_mm"] == 0.2  # 0.2 <= 0.9 * 0.25
-    assert "B04" not in plan.notices[0].message and "0.2 mm" in plan.notices[0].message
+    assert cam["tool_id"] == "B04" and cam["rest_area_mm2"] == 0.0 and not plan.notices
+
+
+def test_the_rest_ball_is_the_largest_of_the_library_that_fits_the_spot(part, tmp_path):
+    from freeseg_cad.cam.analysis import analyse_surface
+    from freeseg_cad.cam.rest import rest_figures, rest_maps, rest_notice
+    from freeseg_cad.cam.shapes import InRegion
+
+    surf, regions, locate = part
+    lib = load_tools("default")
+    big = lib.by_id("BM2")  # a region planned with the D2 over the dimple
+    an = analyse_surface(surf, locate, 2, 0.05)
+    sel = an.labels == 0
+    maps = rest_maps(surf, an, sel, InRegion(locate, 0), big.radius_mm, threshold_mm=H)
+    b04 = Tool("B04", 99, 0.4, 2, 100.0, 0.003, 0.2)
+    small = ToolLibrary(lib.name, lib.path, (b04, *lib.tools), lib.gouge_safety_factor, lib.depth_of_cut_mm)
+    rest = rest_figures(maps, an, sel, big, small)
+    assert (
+        rest.area_mm2 > 0
+        and rest.ball_radius_mm == 0.2
+        and rest.min_radius_mm == pytest.approx(0.25, abs=0.01)
+    )
+    assert "finish it with a ball of radius 0.2 mm" in rest_notice("R01", rest, big, small).message
+    assert rest_figures(maps, an, sel, big, lib).ball_radius_mm is None  # the default library has none
 
 
 def test_ball_residual_is_exact_for_a_spherical_pit():

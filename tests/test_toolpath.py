@@ -46,13 +46,24 @@ def programs(plan):
 
 
 def test_cutting_points_lie_in_their_region(small):
-    _, _, regions, locate, plan, _ = small
+    """Inside the region, but for the contact contours: where the surface rises into the region their
+    centre lies outside it by at most R sin(alpha) (so that the ball's contact reaches the boundary)."""
+    import shapely
+
+    from freeseg_cad.cam.shapes import region_shapes
+
+    _, surf, regions, locate, plan, _ = small
+    shapes = region_shapes(regions, locate, domain=surf.domain)
     for k, r in enumerate(plan.regions):
         prog = r.program
         cut = prog.kind == CUT
         assert cut.sum() > 10
         pts = np.concatenate([prog.xyz[:-1][cut], prog.xyz[1:][cut]])
-        assert np.all(locate(pts[:, :2]) == k), r.id
+        out = locate(pts[:, :2]) != k
+        assert out.mean() < 0.2, r.id
+        if out.any():
+            d = shapely.distance(shapes[k], shapely.points(pts[out, :2]))
+            assert d.max() <= r.tool.radius_mm, r.id
         # stay-down links are inside too
         link = prog.kind == LINK
         if link.any():

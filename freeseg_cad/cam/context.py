@@ -215,6 +215,9 @@ def build_context(
     slope_correction,
     curvature_correction,
 ) -> Context:
+    if outline is None:  # a Locator knows the part's outline: the paths must reach it, not the box
+        outline = getattr(locate, "outline", None)
+        outline = getattr(outline, "polygon", outline)
     an = analysis_grid(surface, locate, len(regions), pitch)
     part = part_shape(an.domain, outline)
     shapes = region_shapes(regions, locate, domain=an.domain, outline=outline)

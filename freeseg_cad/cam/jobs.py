@@ -47,6 +47,10 @@ class PathJob:
         Extent along the passes.
     contours : tuple of (m, 2) float
         Contour polylines (xy) cut with the tool centre on them.
+    edge_contours : tuple of (m, 2) float
+        Contact contours (their centres may lie beyond the area's boundary, so that the ball's
+        contact point reaches it where the surface rises into the area): cut without the
+        membership test.
     spots : tuple of (x, y)
         Rest spots: a fed plunge to the drop height there (the ball's best position in a spot it
         cannot finish; a raster pass need not come near it).
@@ -78,6 +82,7 @@ class PathJob:
     gouge_mm: float
     comment: str = ""
     spots: tuple = ()
+    edge_contours: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -109,8 +114,15 @@ def _raster(job: PathJob) -> Segments:
 
 
 def _contour_runs(job: PathJob, dropper: BallDropper, step: float) -> list[np.ndarray]:
-    """Dropped contour polylines, cut where a sample falls outside the area."""
+    """Dropped contour polylines, cut where a sample falls outside the area (the edge contours whole)."""
     out = []
+    for pl in job.edge_contours:
+        pl = np.asarray(pl, float)
+        if len(pl) >= 2:
+            parts = drop_segments(
+                dropper, pl[:-1], pl[1:], step_mm=step, tol_mm=job.tol_mm, gouge_mm=job.gouge_mm
+            )
+            out.append(np.concatenate([parts[0]] + [p[1:] for p in parts[1:]]))
     for pl in job.contours:
         pl = np.asarray(pl, float)
         parts = drop_segments(

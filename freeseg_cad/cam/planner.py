@@ -42,7 +42,7 @@ from .context import (
     contour_length,
     make_datum,
 )
-from .formulas import RegionLike, feed_mm_min, gouge_free_tools, spindle_rpm, whole_surface_tool
+from .formulas import RegionLike, feed_mm_min, gouge_free_tools, spindle_rpm
 from .jobs import PathJob, PathResult
 from .library import Machine, Tool, ToolLibrary
 from .mesh import build_surface_mesh
@@ -58,6 +58,21 @@ __all__ = ["RegionLike", "RegionPlan", "CamPlan", "plan_cam", "make_datum", "WOR
 # -- choosing --------------------------------------------------------------------------------------
 
 
+def _fit_radius(an: Analysis, sel: np.ndarray, rho_points: float | None) -> float | None:
+    """The tightest concave radius an area's ball must fit: its points' and its grid cells' (the
+    cells see the surface between the points, e.g. where a region's edge runs into a tighter spot)."""
+    kmax = float(an.k1[sel].max(initial=0.0))
+    radii = [r for r in (rho_points, 1.0 / kmax if kmax > 1e-9 else None) if r is not None]
+    return min(radii) if radii else None
+
+
+def whole_tool_of(ctx: Context) -> Tool:
+    """The largest ball that fits the whole part (its regions' radii and its grid); the smallest if none."""
+    radii = [r.min_radius_of_curvature_mm for r in ctx.regions if r.min_radius_of_curvature_mm is not None]
+    rho = _fit_radius(ctx.an, ctx.an.inside, min(radii) if radii else None)
+    return (gouge_free_tools(ctx.lib, rho) or ctx.lib.tools[:1])[-1]
+
+
 def _choose(ctx: Context, whole: Tool) -> tuple[list[Choice], list[dict]]:
     """Per region the chosen tool, direction and spacing, and its options per tool (for trades)."""
     chosen, options = [], []
@@ -67,7 +82,10 @@ def _choose(ctx: Context, whole: Tool) -> tuple[list[Choice], list[dict]]:
             options.append({})
             chosen.append(Choice(whole, 0.0, float("nan"), 0.0))
             continue
-        cands = gouge_free_tools(ctx.lib, r.min_radius_of_curvature_mm) or ctx.lib.tools[:1]
+        cands = (
+            gouge_free_tools(ctx.lib, _fit_radius(ctx.an, sel, r.min_radius_of_curvature_mm))
+            or ctx.lib.tools[:1]
+        )
         best = best_per_tool(
             ctx.an,
             GridIn(ctx.an, k),
@@ -508,7 +526,7 @@ def plan_cam(
         f"cam: analysis grid {ctx.an.labels.shape[0]} x {ctx.an.labels.shape[1]}, safe height "
         f"Z{ctx.datum.safe_z_mm:.3f} (cloud)"
     )
-    whole_tool = whole_surface_tool(lib, regions)
+    whole_tool = whole_tool_of(ctx)
     chosen, options = _choose(ctx, whole_tool)
     whole_c = best_per_tool(
         ctx.an,

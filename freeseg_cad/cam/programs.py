@@ -17,7 +17,7 @@ from .context import TOL, Context, GridIn, cells_xy
 from .formulas import feed_mm_min, spindle_rpm
 from .jobs import PathJob, PathResult, run_path_job
 from .library import Tool
-from .shapes import InAll, InRegion, InShape, contour_polylines, extent_of
+from .shapes import InAll, InRegion, InShape, contour_polylines, dense_rings, extent_of
 
 __all__ = ["even_offsets", "region_job", "whole_job", "constant_scallop_job", "big_tool_jobs", "run_jobs"]
 
@@ -46,10 +46,14 @@ def _job(
     comment: str = "",
     spots: tuple = (),
 ) -> PathJob:
-    """A path job over ``shape`` (xy) with passes at ``offsets`` and, optionally, contour passes."""
+    """A path job over ``shape`` (xy) with passes at ``offsets`` and, optionally, contour passes
+    (just inside the shape, and contact contours where the surface rises into it)."""
     a0, a1, _, _ = extent_of(shape, angle)
     n = spindle_rpm(tool, ctx.mach)
     pl = tuple(contour_polylines(shape, angle_deg=angle, pass_offsets=offsets)) if contours else ()
+    gaps = np.diff(np.asarray(offsets, float))
+    spacing = float(gaps.max()) if len(gaps) else tool.radius_mm
+    ec = tuple(_contact_contours(ctx, shape, tool.radius_mm, spacing)) if contours else ()
     return PathJob(
         name=name,
         tool=tool,
@@ -70,7 +74,62 @@ def _job(
         gouge_mm=TOL.gouge_mm,
         comment=comment or f"{name}: {tool.id} D{tool.diameter_mm:g}, raster {angle:g} deg",
         spots=tuple(spots),
+        edge_contours=ec,
     )
+
+
+def _outward(shape, pts: np.ndarray) -> np.ndarray:
+    """Unit normals of a closed densified ring pointing out of ``shape``, (m, 2)."""
+    import shapely
+
+    t = np.gradient(pts, axis=0)
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+    n = np.column_stack([t[:, 1], -t[:, 0]])
+    probe = pts + 1e-3 * n
+    return np.where(shapely.intersects_xy(shape, probe[:, 0], probe[:, 1])[:, None], -n, n)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) of the runs of True in a boolean array."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    return list(zip(edges[::2], edges[1::2], strict=True))
+
+
+def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) -> list[np.ndarray]:
+    """Contours whose ball touches the region's boundary where the surface rises into the region.
+
+    With its centre on the boundary a ball on a slope touches the surface ``R sin(alpha)`` uphill
+    (``R grad f / sqrt(1 + |grad f|^2)`` from its centre): where that is inside the region, the strip
+    between the boundary and the contact line is reached neither by this region's passes (they end
+    with the centre on the boundary) nor by the downhill neighbour's ball. These contours move the
+    centre out by ``delta = R (grad f . n_in) / sqrt(1 + |grad f|^2)`` (into the neighbour, or
+    beyond the part's open edge), then inward a step-over at a time across the strip. The part's
+    holes keep the centre on their edge.
+    """
+    import shapely
+
+    x0, x1, y0, y1 = ctx.an.domain
+    holes = [
+        shapely.get_interior_ring(p, i)
+        for p in shapely.get_parts(ctx.part)
+        for i in range(shapely.get_num_interior_rings(p))
+    ]
+    hole_edge = shapely.multilinestrings(holes) if holes else None
+    out = []
+    for ring in dense_rings(shape):
+        n = _outward(shape, ring)
+        q = np.column_stack([np.clip(ring[:, 0], x0, x1), np.clip(ring[:, 1], y0, y1)])
+        d = ctx.surface.derivatives(q[:, 0], q[:, 1], 1)
+        g = np.column_stack([d["Su"][:, 2], d["Sv"][:, 2]])
+        delta = radius_mm * np.maximum(-(g * n).sum(axis=1), 0.0) / np.sqrt(1.0 + (g * g).sum(axis=1))
+        if hole_edge is not None:
+            delta[shapely.distance(hole_edge, shapely.points(ring)) < 1e-6] = 0.0
+        for j in range(int(np.ceil(delta.max(initial=0.0) / spacing_mm))):
+            off = delta - j * spacing_mm
+            for a, b in _runs(off > 0.2 * spacing_mm):
+                if b - a >= 2:
+                    out.append(np.round(ring[a:b] + off[a:b, None] * n[a:b], 4))
+    return out
 
 
 def _shape_or_cells(ctx: Context, k: int):

@@ -34,6 +34,7 @@ __all__ = [
     "part_shape",
     "extent_of",
     "contour_polylines",
+    "dense_rings",
 ]
 
 #: Boundary pieces that meet the passes at this angle or more get no contour: there the passes'
@@ -299,4 +300,17 @@ def contour_polylines(
         for piece in _pieces(ring, angle_deg, offsets, on_pass_mm, shape):
             if np.linalg.norm(np.diff(piece, axis=0), axis=1).sum() >= min_length_mm:
                 out.append(piece)
+    return out
+
+
+def dense_rings(shape, *, step_mm: float = 0.5) -> list[np.ndarray]:
+    """Every ring of a shape (exteriors and holes) with points at most ``step_mm`` apart, closed."""
+    out = []
+    for ring in _rings(shape):
+        seg = np.linalg.norm(np.diff(ring, axis=0), axis=1)
+        k = np.maximum(1, np.ceil(seg / step_mm).astype(int))
+        t = np.concatenate([np.arange(n) / n for n in k])
+        i = np.repeat(np.arange(len(seg)), k)
+        pts = ring[i] + (ring[i + 1] - ring[i]) * t[:, None]
+        out.append(np.concatenate([pts, ring[-1:]]))
     return out
