@@ -44,18 +44,22 @@ WORK_ZEROS = ("cloud", "top-centre", "corner")
 class Tolerances:
     """How the scallop budget is shared, as fractions of the target scallop height ``h``.
 
-    The passes are spaced for a cusp of ``h (1 - mesh - path)``: the surface mesh may lie up to
-    ``mesh h`` above the surface (it is lifted so that it never lies below it) and the programmed
-    polyline up to ``path h`` above the dropped path, so that what is left stays within ``h``.
-    Below the dropped path a programmed move may dip ``gouge_mm`` at most (a dip is a gouge).
+    The passes are spaced for a cusp of ``h (1 - mesh - path - model)``: the surface mesh may lie up
+    to ``mesh h`` above the surface (it is lifted so that it never lies below it), the programmed
+    polyline up to ``path h`` above the dropped path, and the step-over's cross-section model
+    (exact for cylinders along the passes and for spheres) underestimates the cusp on doubly
+    curved slopes by up to ``model h`` (measured by simulation on the shipped samples,
+    docs/cam.md), so that what is left stays within ``h``. Below the dropped path a programmed
+    move may dip ``gouge_mm`` at most (a dip is a gouge).
     """
 
     mesh: float = 0.05
     path: float = 0.04
+    model: float = 0.06
     gouge_mm: float = 0.001
 
     def cusp(self, h: float) -> float:
-        return h * (1.0 - self.mesh - self.path)
+        return h * (1.0 - self.mesh - self.path - self.model)
 
 
 TOL = Tolerances()

@@ -82,9 +82,13 @@ def _outward(shape, pts: np.ndarray) -> np.ndarray:
     """Unit normals of a closed densified ring pointing out of ``shape``, (m, 2)."""
     import shapely
 
-    t = np.gradient(pts, axis=0)
-    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
-    n = np.column_stack([t[:, 1], -t[:, 0]])
+    d = np.diff(pts, axis=0)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    seg_n = np.column_stack([d[:, 1], -d[:, 0]])  # per segment; a vertex takes its two segments' mean
+    prev = np.concatenate([seg_n[-1:], seg_n])  # the ring is closed: the last segment precedes the first
+    nxt = np.concatenate([seg_n, seg_n[:1]])
+    n = prev + nxt
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     probe = pts + 1e-3 * n
     return np.where(shapely.intersects_xy(shape, probe[:, 0], probe[:, 1])[:, None], -n, n)
 
@@ -116,7 +120,7 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
     ]
     hole_edge = shapely.multilinestrings(holes) if holes else None
     out = []
-    for ring in dense_rings(shape):
+    for ring in dense_rings(shape, step_mm=0.25):
         n = _outward(shape, ring)
         q = np.column_stack([np.clip(ring[:, 0], x0, x1), np.clip(ring[:, 1], y0, y1)])
         d = ctx.surface.derivatives(q[:, 0], q[:, 1], 1)
