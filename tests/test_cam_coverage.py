@@ -151,3 +151,29 @@ def test_a_thin_arm_between_two_passes_is_finished_by_the_contour_and_was_not_be
         assert (worst <= 1.1 * h) == finished, (contours, worst)
         if not finished:
             assert worst > 2 * h  # the material the issue found on thin arms
+
+
+def _slope_plan(monkeypatch, contact: bool):
+    """z = 0.5 y on 20 x 20 mm, cut at y = 10: uphill a region any ball fits (a D12), downhill one that
+    takes at most a D4. The D12 with its centre on the boundary touches the slope 2.7 mm uphill."""
+    from cam_helpers import Region
+
+    import freeseg_cad.cam.programs as programs
+
+    if not contact:
+        monkeypatch.setattr(programs, "_contact_contours", lambda *a, **k: [])
+    surf = surface_from(lambda x, y: 0.5 * y, 20.0, 1.0)
+    locate = Locator(np.array([[10.0, 15.0], [10.0, 5.0]]), np.array([0, 1]))
+    regions = [Region("R01", "convex", 200.0, None), Region("R02", "convex", 200.0, 2.5)]
+    plan = plan_cam(surf, regions, locate, scallop_mm=0.05, baselines=False)
+    assert plan.region("R01").tool.id == "BM12" and plan.region("R02").tool.diameter_mm <= 4.0
+    X, Y, res = residual(surf, [r.program for r in plan.regions], (2.0, 18.0, 8.0, 14.0), cell=0.04)
+    return res[(Y > 10.05) & (Y < 12.5)]
+
+
+def test_the_strip_above_a_boundary_on_a_slope_is_finished_by_the_contact_contours(monkeypatch):
+    assert np.percentile(_slope_plan(monkeypatch, True), 99) <= 1.1 * 0.05
+
+
+def test_without_contact_contours_the_strip_above_a_boundary_on_a_slope_kept_its_stock(monkeypatch):
+    assert _slope_plan(monkeypatch, False).max() > 2 * 0.05

@@ -26,7 +26,7 @@ from .formulas import (
 )
 from .gcode import SAFE_START, Datum, GcodeStats, MotionStats, Program, format_gcode, parse_gcode, write_gcode
 from .library import PRESETS, Machine, Tool, ToolLibrary, load_machine, load_tools
-from .planner import TOL, WORK_ZEROS, CamPlan, RegionPlan, Tolerances, make_datum, plan_cam
+from .planner import TOL, WORK_ZEROS, CamPlan, RegionPlan, Tolerances, make_datum, plan_cam, surface_raster
 from .results import (
     BASELINE_NAMES,
     Baseline,
@@ -79,6 +79,7 @@ __all__ = [
     "scallop_height_mm",
     "spindle_rpm",
     "stepover_mm",
+    "surface_raster",
     "surface_stepover_mm",
     "trapezoid_time_s",
     "whole_surface_tool",

@@ -52,7 +52,17 @@ from .rest import covered_by_neighbours, rest_figures, rest_maps, rest_notice, z
 from .results import Comparison, Machining, RegionCam, RestFigures
 from .shapes import InRegion, InShape
 
-__all__ = ["RegionLike", "RegionPlan", "CamPlan", "plan_cam", "make_datum", "WORK_ZEROS", "Tolerances", "TOL"]
+__all__ = [
+    "RegionLike",
+    "RegionPlan",
+    "CamPlan",
+    "plan_cam",
+    "surface_raster",
+    "make_datum",
+    "WORK_ZEROS",
+    "Tolerances",
+    "TOL",
+]
 
 
 # -- choosing --------------------------------------------------------------------------------------
@@ -606,3 +616,64 @@ def whole_cam_reach(cam: RegionCam) -> dict:
         k: getattr(cam, k)
         for k in ("z_span_mm", "max_wall_angle_deg", "min_flute_length_mm", "min_stickout_mm")
     }
+
+
+def surface_raster(
+    surface: BSplineSurface,
+    tool: Tool | str,
+    *,
+    tools: ToolLibrary | str | Path | None = None,
+    machine: Machine | str | Path | None = None,
+    scallop_mm: float = 0.05,
+    angle_deg: float = 0.0,
+    mesh=None,
+) -> PathResult:
+    """One ball's raster over the whole surface (a single-raster baseline for any tool, e.g. for the
+    benchmarks): the step-over the ball needs at its tightest fitting spot, contours on the edges.
+
+    Parameters
+    ----------
+    surface : BSplineSurface
+    tool : Tool or str
+        A tool, or the id of one of ``tools``.
+    tools, machine : as :func:`plan_cam`
+    scallop_mm, angle_deg : float
+    mesh : SurfaceMesh, optional
+        Reused when given (it depends on the surface and the scallop only).
+
+    Returns
+    -------
+    PathResult
+        ``program``, ``figures`` (``spacing_mm`` is the step-over), ``drops``.
+    """
+    from ..executor import InlineExecutor
+    from .analysis import stepover_map
+
+    lib, mach, h, regions = check_request(tools, machine, scallop_mm, "fastest", [_Whole()], "cloud", "G54")
+    tool = lib.by_id(tool) if isinstance(tool, str) else tool
+    ctx = build_context(
+        surface,
+        regions,
+        lambda xy: np.zeros(len(xy), np.int64),
+        lib,
+        mach,
+        h,
+        outline=None,
+        work_zero="cloud",
+        work_offset="G54",
+        choice="fastest",
+        pitch=None,
+        slope_correction=True,
+        curvature_correction=True,
+    )
+    d = stepover_map(ctx.an, ctx.an.inside, tool.radius_mm, ctx.st.scallop_mm, angle_deg)
+    s = min_stepover(d, ctx.an.k1[ctx.an.inside], tool.radius_mm, ctx.st.safety)
+    if mesh is None:
+        span = max(ctx.an.domain[1] - ctx.an.domain[0], ctx.an.domain[3] - ctx.an.domain[2])
+        mesh = build_surface_mesh(surface, tol_mm=max(TOL.mesh * h, 1e-4), max_edge_mm=min(2.0, span / 10))
+    job = whole_job(ctx, Choice(tool, angle_deg, s if math.isfinite(s) else tool.radius_mm, 0.0), mesh)
+    return run_jobs(InlineExecutor(), [job], lambda _: None)[0]
+
+
+class _Whole:
+    id, kind, area_mm2, min_radius_of_curvature_mm = "whole", "convex", 0.0, None

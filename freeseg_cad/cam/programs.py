@@ -107,8 +107,8 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
     between the boundary and the contact line is reached neither by this region's passes (they end
     with the centre on the boundary) nor by the downhill neighbour's ball. These contours move the
     centre out by ``delta = R (grad f . n_in) / sqrt(1 + |grad f|^2)`` (into the neighbour, or
-    beyond the part's open edge), then inward a step-over at a time across the strip. The part's
-    holes keep the centre on their edge.
+    beyond the part's open edge), then inward in even steps of at most a step-over across the strip.
+    The part's holes keep the centre on their edge.
     """
     import shapely
 
@@ -125,12 +125,19 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
         q = np.column_stack([np.clip(ring[:, 0], x0, x1), np.clip(ring[:, 1], y0, y1)])
         d = ctx.surface.derivatives(q[:, 0], q[:, 1], 1)
         g = np.column_stack([d["Su"][:, 2], d["Sv"][:, 2]])
-        delta = radius_mm * np.maximum(-(g * n).sum(axis=1), 0.0) / np.sqrt(1.0 + (g * g).sum(axis=1))
+        slope = np.sqrt(1.0 + (g * g).sum(axis=1))
+        delta = radius_mm * np.maximum(-(g * n).sum(axis=1), 0.0) / slope
         if hole_edge is not None:
             delta[shapely.distance(hole_edge, shapely.points(ring)) < 1e-6] = 0.0
-        for j in range(int(np.ceil(delta.max(initial=0.0) / spacing_mm))):
-            off = delta - j * spacing_mm
-            for a, b in _runs(off > 0.2 * spacing_mm):
+        if delta.max(initial=0.0) <= 0.0:
+            continue
+        # rings a step-over apart across the slope (the raster's spacing is for its own direction)
+        h = ctx.st.scallop_mm
+        step = min(spacing_mm, 2.0 * np.sqrt(h * (2 * radius_mm - h)) / float(slope[delta > 0].max()))
+        rings = int(np.ceil(delta.max() / step))
+        for j in range(rings):  # evenly: contact lines at most a step apart down to the passes' own
+            off = delta * (1.0 - j / rings)
+            for a, b in _runs(off > 0.02 * step):
                 if b - a >= 2:
                     out.append(np.round(ring[a:b] + off[a:b, None] * n[a:b], 4))
     return out
