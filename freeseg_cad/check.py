@@ -176,6 +176,8 @@ def _check_tiling(man: Manifest, faces_of: dict, figures: dict) -> list[str]:
     _, areas = face_report(faces)
     err = abs(float(areas.sum()) - man.surface_area_mm2) / man.surface_area_mm2
     free, multiple, length = free_edges(faces)
+    zero = np.asarray((man.machining or {}).get("program_zero_mm") or [0.0, 0.0, 0.0], float)
+    free = [np.asarray(e, float) + zero for e in free]  # STEP at program zero, the outline in the cloud
     if len(man.domain_uv) == 4:
         box = tuple(man.domain_uv)
     else:  # the free edges' own xy box

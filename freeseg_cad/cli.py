@@ -87,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-verify", action="store_true",
                    help="skip the simulation of the written G-code (freeseg verify OUTDIR does it later)")
     s.add_argument("--solid", action="store_true", help="put the workpiece block into assembly.step")
+    s.add_argument("--work-zero", choices=("cloud", "top-centre", "corner"), default="cloud",
+                   help="program zero of the G-code, region STEP and DXF: the cloud's origin (default), the "
+                        "part's highest point above its xy centre, or its (x min, y min) corner at that height")
+    s.add_argument("--work-offset", choices=tuple(f"G{n}" for n in range(54, 60)), default="G54",
+                   help="the work offset the programs select (default G54)")
     s.add_argument("--smoothing", type=_nonneg("--smoothing"), default=None,
                    help="fixed relative smoothing of the fit (default: chosen by GCV)")
     s.add_argument("--seed", type=int, default=0)
@@ -221,7 +226,7 @@ def _cmd_segment(a) -> int:
             res = segment(a.cloud, clusters=a.clusters, boundary=a.boundary, scallop_mm=a.scallop_mm,
                           tools=a.tools, machine=a.machine, toolpaths=not a.no_toolpaths,
                           smoothing=a.smoothing, seed=a.seed, progress=prog, executor=ex, solid=a.solid,
-                          outline=a.outline)
+                          outline=a.outline, work_zero=a.work_zero, work_offset=a.work_offset)
             res.export(a.output, force=a.force, solid=a.solid, report=not a.no_report, progress=prog,
                        executor=ex, verify=not a.no_verify)
     finally:

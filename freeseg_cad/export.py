@@ -185,6 +185,7 @@ def manifest_of(res) -> Manifest:
         regions=_region_records(res),
         outline=_outline_json(res),
         comparison=None if plan is None or plan.comparison is None else dict(plan.comparison),
+        machining=None if plan is None else jsonable(plan.machining.to_json()),
         warnings=tuple(res.notices),
         options=jsonable(res.options),
         timings_s={k: round(float(v), 4) for k, v in res.timings_s.items()},
@@ -196,8 +197,11 @@ def manifest_dict(res) -> dict:
     return manifest_of(res).to_json()
 
 
-def submit_step_texts(executor, surface, seg, *, solid: bool = False, faces=None) -> list:
-    """Start the STEP translation of a segmentation's faces on ``executor``.
+def submit_step_texts(
+    executor, surface, seg, *, solid: bool = False, faces=None, offset_mm=(0.0, 0.0, 0.0)
+) -> list:
+    """Start the STEP translation of a segmentation's faces on ``executor`` (written at
+    ``cloud - offset_mm``, program zero's coordinates).
 
     Returns the futures of :func:`freeseg_cad.occ.files.step_texts`: one job for the region files and
     one for the assembly (two workers translate them side by side), or one job doing both inline.
@@ -221,14 +225,32 @@ def submit_step_texts(executor, surface, seg, *, solid: bool = False, faces=None
                 solid_colour=block,
                 rings=rings,
                 faces=faces,
+                offset_mm=offset_mm,
             )
         ]
     return [
-        executor.submit(step_texts, surface, seg.partition, names, colours, assembly=False),
         executor.submit(
-            step_texts, surface, seg.partition, names, colours, regions=False, solid_colour=block, rings=rings
+            step_texts, surface, seg.partition, names, colours, assembly=False, offset_mm=offset_mm
+        ),
+        executor.submit(
+            step_texts,
+            surface,
+            seg.partition,
+            names,
+            colours,
+            regions=False,
+            solid_colour=block,
+            rings=rings,
+            offset_mm=offset_mm,
         ),
     ]
+
+
+def program_zero(res) -> tuple[float, float, float]:
+    """Program zero in cloud coordinates (``machining.program_zero_mm``; the cloud's origin without a
+    CAM plan): the G-code, region STEP and DXF are written at ``cloud - program_zero``."""
+    plan = res.cam
+    return (0.0, 0.0, 0.0) if plan is None else tuple(float(a) for a in plan.offset_mm)
 
 
 def _step_files(res, man: Manifest, *, solid: bool, executor) -> dict[str, str]:
@@ -253,7 +275,9 @@ def _step_files(res, man: Manifest, *, solid: bool, executor) -> dict[str, str]:
                 np.full(len(faced.regions), np.nan),
                 float("nan"),
             )
-        futures = submit_step_texts(ex, res.surface, seg, solid=solid, faces=faces)
+        futures = submit_step_texts(
+            ex, res.surface, seg, solid=solid, faces=faces, offset_mm=program_zero(res)
+        )
     texts: dict[str, str] = {}
     for part in gather(futures, "the STEP translation of the region faces"):
         texts.update(part)
@@ -285,14 +309,21 @@ def _residual_map(ver):
     return lambda path: render_residual(ver, path)
 
 
-def _write_dxf(tmp: Path, seg) -> None:
-    """``boundaries/Rxx.dxf``: each region's xy outline and holes (ezdxf, mm)."""
+def _write_dxf(tmp: Path, seg, zero=(0.0, 0.0, 0.0)) -> None:
+    """``boundaries/Rxx.dxf``: each region's xy outline and holes (ezdxf, mm), at ``xy - zero``."""
     from .constants import KIND_COLOURS
     from .dxf import write_region_dxf
 
     (tmp / "boundaries").mkdir()
+    dz = np.asarray(zero[:2], float)
     for r, (outer, holes) in zip(seg.regions, seg.cells, strict=True):
-        write_region_dxf(tmp / "boundaries" / f"{r.id}.dxf", r.id, outer, holes, rgb=KIND_COLOURS[r.kind])
+        write_region_dxf(
+            tmp / "boundaries" / f"{r.id}.dxf",
+            r.id,
+            np.asarray(outer, float) - dz,
+            [np.asarray(h, float) - dz for h in holes],
+            rgb=KIND_COLOURS[r.kind],
+        )
 
 
 def write_outdir(
@@ -345,7 +376,7 @@ def write_outdir(
             for name, text in texts.items():
                 (tmp / name).write_text(text, encoding="ascii")
             progress(f"wrote {len(seg.regions)} region STEP files, assembly.step and boundaries.step")
-            _write_dxf(tmp, seg)
+            _write_dxf(tmp, seg, program_zero(res))
             progress(f"wrote boundaries/*.dxf ({len(seg.regions)} containment boundaries)")
             if res.cam is not None and res.cam.comparison is not None:
                 (tmp / "toolpaths").mkdir()

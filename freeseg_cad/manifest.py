@@ -233,6 +233,19 @@ class Manifest:
     generator: str = ""
     extra: dict = field(default_factory=dict)
 
+    def region_order(self) -> list[str]:
+        """The region programs in the order they run: ``machining.order``, else
+        ``comparison.segmented.order``, else ``comparison.segmented_by_region.order`` (where the plan
+        recommended is the single raster, ``order`` is ``["whole"]`` and the region programs' order is
+        the latter's); [] without tool paths."""
+        ids = {r.id for r in self.regions}
+        comp = self.comparison if isinstance(self.comparison, dict) else {}
+        for d in (self.machining, comp.get("segmented"), comp.get("segmented_by_region")):
+            order = d.get("order") if isinstance(d, dict) else None
+            if isinstance(order, list) and order and all(str(x) in ids for x in order):
+                return [str(x) for x in order]
+        return []
+
     def region(self, region_id: str) -> RegionRecord:
         for r in self.regions:
             if r.id == region_id:

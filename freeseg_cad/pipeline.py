@@ -229,12 +229,18 @@ def plan(
     machine=None,
     scallop_mm: float = 0.05,
     toolpaths: bool = True,
+    work_zero: str = "cloud",
+    work_offset: str = "G54",
     executor=None,
     progress=None,
 ):
-    """The CAM plan of the regions (:func:`freeseg_cad.cam.plan_cam`): it needs the partition only."""
+    """The CAM plan of the regions (:func:`freeseg_cad.cam.plan_cam`): it needs the partition only.
+
+    The tool paths stay inside the partition's outline (the domain box without one); ``work_zero``
+    and ``work_offset`` set the programs' datum (:func:`freeseg_cad.cam.make_datum`)."""
     from .cam import plan_cam
 
+    ol = getattr(segmentation, "outline", None)
     return plan_cam(
         fit_result.surface,
         segmentation.regions,
@@ -243,6 +249,10 @@ def plan(
         machine=machine,
         scallop_mm=scallop_mm,
         toolpaths=toolpaths,
+        outline=None if ol is None else ol.polygon,
+        work_zero=work_zero,
+        work_offset=work_offset,
+        executor=executor,
         progress=progress,
     )
 
@@ -311,7 +321,13 @@ def analyse(cloud, *, smoothing: float | None = None, progress=None) -> Segmenta
     )
 
 
-def _check_options(boundary, clusters, scallop_mm):
+def _check_options(boundary, clusters, scallop_mm, work_zero="cloud", work_offset="G54"):
+    from .cam import WORK_ZEROS
+
+    if work_zero not in WORK_ZEROS:
+        raise InputError(f"--work-zero {work_zero!r}: choose one of {', '.join(WORK_ZEROS)}")
+    if work_offset not in tuple(f"G{n}" for n in range(54, 60)):
+        raise InputError(f"--work-offset {work_offset!r}: choose one of G54 to G59")
     if boundary not in ("refined", "paper"):
         raise InputError(f"--boundary {boundary!r}: choose 'refined' or 'paper'")
     if clusters != "auto":
@@ -341,6 +357,8 @@ def segment(
     executor=None,
     solid: bool = False,
     outline: str = "data",
+    work_zero: str = "cloud",
+    work_offset: str = "G54",
 ) -> SegmentationResult:
     """Segment a measured free-form surface into machining regions (the paper's method).
 
@@ -378,7 +396,7 @@ def segment(
     from .executor import InlineExecutor
 
     progress = progress or null_progress
-    clusters = _check_options(boundary, clusters, scallop_mm)
+    clusters = _check_options(boundary, clusters, scallop_mm, work_zero, work_offset)
     t_read = time.perf_counter()
     cloud = read(cloud)  # a bad cloud is reported before anything else is loaded
     t_read = time.perf_counter() - t_read
@@ -405,7 +423,7 @@ def segment(
     t["segment"] = time.perf_counter() - t0
     progress(f"{len(seg.regions)} regions ({boundary} boundaries)")
     pending = {}
-    if not isinstance(ex, InlineExecutor):  # the faces' STEP translation beside the CAM plan
+    if not isinstance(ex, InlineExecutor) and work_zero == "cloud":  # STEP beside the CAM plan
         from .export import submit_step_texts
 
         pending["step"] = (solid, submit_step_texts(ex, res.fit.surface, seg, solid=solid))
@@ -417,6 +435,8 @@ def segment(
         machine=mach,
         scallop_mm=scallop_mm,
         toolpaths=toolpaths,
+        work_zero=work_zero,
+        work_offset=work_offset,
         executor=ex,
         progress=progress,
     )
@@ -431,6 +451,8 @@ def segment(
         "tools": str(getattr(tool_lib, "source", tools)),
         "machine": str(getattr(mach, "source", machine)),
         "outline": outline,
+        "work_zero": work_zero,
+        "work_offset": work_offset,
     }
     from .fit import fit_notices
     from .regions import segmentation_notices

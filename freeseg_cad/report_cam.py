@@ -37,10 +37,8 @@ __all__ = ["finishing_section", "comparison_section", "verification_section", "p
 
 
 def program_order(c: Ctx) -> list[str]:
-    """The region programs in the order they run (``machining.order``, else
-    ``comparison.segmented.order``), [] when unknown."""
-    order = get(c.man.machining, "order") or get(c.man.comparison, "segmented", "order") or []
-    return [str(x) for x in order] if isinstance(order, list) else []
+    """The region programs in the order they run (:meth:`Manifest.region_order`), [] when unknown."""
+    return c.man.region_order()
 
 
 def _order_cell(c: Ctx, i: int, r: RegionRecord) -> str:
@@ -51,13 +49,10 @@ def _order_cell(c: Ctx, i: int, r: RegionRecord) -> str:
 def _rest_cell(c: Ctx, i: int, r: RegionRecord) -> str:
     cam = r.cam or {}
     area = cam.get("rest_area_mm2")
-    if not is_num(area) or area <= 0:
-        return num_cell(
-            None,
-            f"regions.{i}.cam.rest_area_mm2" if is_num(area) else "",
-            none=DASH,
-            title="the region's ball reaches everywhere",
-        )
+    if not is_num(area):
+        return num_cell(None, "", none=DASH, title="no rest-area figure in the manifest")
+    if area <= 0:
+        return num_cell(area, f"regions.{i}.cam.rest_area_mm2", title="the region's ball reaches everywhere")
     h, rb = cam.get("rest_max_height_mm"), cam.get("rest_ball_radius_mm")
     why = (
         f"the ball cannot reach {area:.3g} mm² of the region and leaves up to {h:.3g} mm there"
@@ -270,6 +265,11 @@ def _baselinetable_rows(c: Ctx, comp: dict) -> list[list[str]]:
     rows = []
     for i, b in enumerate(x for x in comp.get("baselines") or [] if isinstance(x, dict)):
         k = f"comparison.baselines.{i}"
+        w = comp.get("whole") if isinstance(comp.get("whole"), dict) else {}
+        if b.get("name") == "single_raster" and all(
+            w.get(q) == b.get(q) for q in ("length_mm", "time_s", "tool_changes")
+        ):
+            k = "comparison.whole"  # the same figures under the key other tools read
         tool = " + ".join(str(t) for t in (b.get("tool"), b.get("rest_tool")) if t)
         rows.append(
             [

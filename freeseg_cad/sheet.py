@@ -119,8 +119,7 @@ def _num(x) -> bool:
 
 
 def _order(man: Manifest) -> list[str]:
-    order = _get(man.machining, "order") or _get(man.comparison, "segmented", "order") or []
-    return [str(x) for x in order] if isinstance(order, list) else []
+    return man.region_order()
 
 
 def _tool_changes(man: Manifest, order: list[str]) -> dict[str, int]:

@@ -14,10 +14,12 @@ import freeseg_cad as fs
 
 @functools.cache
 def exported_run():
-    """(OUTDIR, result, manifest dict) of the 20 mm bumps part at a 1 mm pitch, with tool paths."""
+    """(OUTDIR, result, manifest dict) of the 20 mm bumps part at a 1 mm pitch, with tool paths.
+
+    Not simulated (the report tests give their manifests the verification they test)."""
     pts = fs.sample_points(fs.workpiece("bumps", 20.0), pitch_mm=1.0, seed=2)
     res = fs.segment(pts, toolpaths=True)
-    out = res.export(Path(tempfile.mkdtemp(prefix="freeseg-report-test-")) / "out")
+    out = res.export(Path(tempfile.mkdtemp(prefix="freeseg-report-test-")) / "out", verify=False)
     return out, res, json.loads((out / "manifest.json").read_text())
 
 

@@ -137,7 +137,6 @@ def test_tables_hold_the_manifest_numbers(run):
         "comparison.whole.time_s",
         "comparison.segmented.length_mm",
         "comparison.segmented.time_s",
-        "comparison.time_reduction",
         "comparison.path_reduction",
         "fit.max_deviation_mm",
         "fit.rms_deviation_mm",
@@ -148,6 +147,8 @@ def test_tables_hold_the_manifest_numbers(run):
         "timings_s.fit",
     ):
         assert k in checked, k
+    # the saving against the single raster: in the baselines table when there is one
+    assert {"comparison.time_reduction", "comparison.time_reduction_vs.single_raster"} & checked
     ids = [c["text"] for c in p.cells if c["key"].endswith(".id")]
     assert ids == [r["id"] for r in m["regions"]]
     heads = " ".join(h for h, _ in p.headers)
@@ -272,7 +273,7 @@ def test_warnings_box_links_regions(run, tmp_path):
     assert box.count("<li>") == 2 and "Region mixes kinds" in box and "(fit_above_noise)" in box
     assert f'href="#region-{rid}"' in box and f"region-{rid}" in p.ids
     assert html.index('id="warnings"') < html.index("<h2")  # at the top
-    plain, _ = _variant(run, tmp_path, lambda m: None, "plain")
+    plain, _ = _variant(run, tmp_path, lambda m: m.update(warnings=[]), "plain")
     assert 'id="warnings"' not in (plain / "report.html").read_text()
 
     def many(m):  # one code in every region (a failed simulation): one entry that opens onto all of them

@@ -61,13 +61,18 @@ def test_times_in_minutes_integers_as_integers(run):
 def test_program_order_and_tool_changes(run):
     out, _, m = run
     _, rows = _read(out / "setup_sheet.csv")
-    order = m["comparison"]["segmented"]["order"]
+    comp = m["comparison"]
+    # the region programs (the plan recommended may be the single raster: its order is ["whole"])
+    by_region = comp.get("segmented_by_region", comp["segmented"])
+    order = by_region["order"]
+    assert sorted(order) == sorted(r["id"] for r in m["regions"])
     assert sorted(int(r["order"]) for r in rows) == list(range(1, len(rows) + 1))
     assert [r["region"] for r in sorted(rows, key=lambda r: int(r["order"]))] == order
     changes = sum(int(r["tool_change"]) for r in rows)
-    assert changes == m["comparison"]["segmented"]["tool_changes"]  # the plan's count, row by row
+    assert changes == by_region["tool_changes"]  # the plan's count, row by row
     first = next(r for r in rows if r["order"] == "1")
-    assert first["tool_change"] == "1" and {r["job_tool_changes"] for r in rows} == {str(changes)}
+    assert first["tool_change"] == "1"
+    assert {r["job_tool_changes"] for r in rows} == {str(m["machining"]["tool_changes"])}
 
 
 def test_no_concave_radius_is_an_empty_cell(run, tmp_path):
@@ -85,7 +90,13 @@ def test_cam_plan_columns_when_present(run, tmp_path):
     """T number, plunge feed, tolerance, stock to leave, flute length, rest areas, the verification
     and the job's datum and material, when the CAM plan and the simulation provide them."""
     _, _, m = run
-    plain, _ = _sheet(m, tmp_path, "plain.csv")
+    bare = json.loads(json.dumps(m))  # without the CAM plan's extras (the cam branch provides them)
+    bare["machining"] = None
+    for r in bare["regions"]:
+        for k in ("tool_number", "plunge_feed_mm_min", "tolerance_mm", "stock_to_leave_mm", "min_flute_length_mm",
+                  "min_stickout_mm", "rest_area_mm2", "rest_max_height_mm", "rest_ball_radius_mm"):
+            r["cam"].pop(k, None)
+    plain, _ = _sheet(bare, tmp_path, "plain.csv")
     assert not {"plunge_feed_mm_min", "verified", "work_offset", "material"} & set(plain)
     m = json.loads(json.dumps(m))
     ids = [r["id"] for r in m["regions"]]

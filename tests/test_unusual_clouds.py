@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import shapely
 
 import freeseg_cad as fs
 from freeseg_cad.constants import KINDS
@@ -47,8 +48,16 @@ def check_tiling(res, man: dict, table: pd.DataFrame, pts: np.ndarray) -> None:
     assert man["input"]["points"] == n
 
 
-def exact_area(wp, m: int = 601) -> float:
-    """Surface area of the exact workpiece over its square, by the trapezoid rule on an m x m grid."""
+def exact_area(wp, m: int = 601, within=None) -> float:
+    """Surface area of the exact workpiece over its square (trapezoid rule on an m x m grid), or over
+    the shapely polygon ``within`` (the midpoint rule on 2m x 2m cells inside it)."""
+    if within is not None:
+        n = 2 * m
+        c = (np.arange(n) + 0.5) * (wp.size_mm / n)
+        X, Y = np.meshgrid(c, c, indexing="ij")
+        d = wp.derivatives(X, Y)
+        dens = np.sqrt(1.0 + d["fx"] ** 2 + d["fy"] ** 2)
+        return float(dens[shapely.contains_xy(within, X, Y)].sum() * (wp.size_mm / n) ** 2)
     g = np.linspace(0.0, wp.size_mm, m)
     X, Y = np.meshgrid(g, g, indexing="ij")
     d = wp.derivatives(X, Y)
@@ -118,7 +127,14 @@ def test_cloud_with_a_hole(tmp_path, name, centre, radius):
     res, man, table = run(pts, tmp_path / "out")
     check_tiling(res, man, table, pts)
     assert man["fit"]["layout"] == "grid_with_holes"
-    assert man["surface_area_mm2"] == pytest.approx(exact_area(wp), rel=2e-3)
+    outline = shapely.Polygon(man["outline"]["outer"], man["outline"]["holes"])
+    # a gap of a few samples is bridged; a wider one is the part's hole, left out of the regions
+    assert len(man["outline"]["holes"]) == (1 if radius >= 4.0 else 0)
+    if man["outline"]["holes"]:
+        hole = shapely.Polygon(man["outline"]["holes"][0])
+        assert shapely.Point(centre).distance(hole.centroid) < 0.3
+        assert np.pi * (radius - 1.0) ** 2 < hole.area < np.pi * (radius + 0.5) ** 2
+    assert man["surface_area_mm2"] == pytest.approx(exact_area(wp, within=outline), rel=2e-3)
     exact = wp.kinds(pts[:, 0], pts[:, 1])
     assert np.mean(res.kinds == exact) >= 0.8
 

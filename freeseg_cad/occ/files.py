@@ -30,6 +30,7 @@ def step_texts(
     solid_colour: tuple[float, float, float] | None = None,
     rings=None,
     faces=None,
+    offset_mm=(0.0, 0.0, 0.0),
 ) -> dict[str, str]:
     """The region files and the assembly of a partition, as STEP text.
 
@@ -50,6 +51,9 @@ def step_texts(
         surface's domain rectangle.
     faces : freeseg_cad.occ.trim.TrimmedFaces, optional
         The faces, where they are already built in this process (else built here).
+    offset_mm : (3,) float
+        Program zero in cloud coordinates: every shape is written at ``cloud - offset_mm`` (the
+        G-code's coordinates, ``machining.program_zero_mm``); default the cloud's own.
 
     Returns
     -------
@@ -76,11 +80,22 @@ def step_texts(
             solid_colour=solid_colour,
             rings=rings,
             faces=faces,
+            offset_mm=offset_mm,
         )
 
 
+def _moved(shape, offset_mm):
+    """``shape`` translated by ``-offset_mm`` (geometry copied: no location left on the shape)."""
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_Transform
+    from OCP.gp import gp_Trsf, gp_Vec
+
+    t = gp_Trsf()
+    t.SetTranslation(gp_Vec(*(-float(a) for a in offset_mm)))
+    return BRepBuilderAPI_Transform(shape, t, True).Shape()
+
+
 def _step_texts(
-    surface, partition, names, colours, *, regions, assembly, solid_colour, rings, faces
+    surface, partition, names, colours, *, regions, assembly, solid_colour, rings, faces, offset_mm
 ) -> dict[str, str]:
     from ..constants import SOLID_COLOUR
     from .step import write_assembly_step, write_boundaries_step, write_region_step
@@ -91,6 +106,9 @@ def _step_texts(
             surface, partition.vertices, partition.edges, partition.loops, areas=False, check=True
         )
     shapes = faces.shapes
+    moved = any(float(a) != 0.0 for a in offset_mm)
+    if moved:
+        shapes = tuple(_moved(f, offset_mm) for f in shapes)
     if not (len(shapes) == len(names) == len(colours)):
         raise ValueError(f"{len(shapes)} faces, {len(names)} names and {len(colours)} colours")
     out: dict[str, str] = {}
@@ -106,9 +124,10 @@ def _step_texts(
             if solid_colour is not None:
                 from .solid import block_solid
 
+                solid = block_solid(surface, list(faces.shapes), rings=rings)
                 block = (
                     "workpiece",
-                    block_solid(surface, list(shapes), rings=rings),
+                    _moved(solid, offset_mm) if moved else solid,
                     solid_colour or SOLID_COLOUR,
                 )
             parts = list(zip(names, shapes, colours, strict=True))
