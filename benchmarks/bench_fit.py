@@ -43,8 +43,11 @@ def _cloud(kind: str, n: int, path: str) -> int:
     with open(path, "w") as f:
         f.write("x y z\n")
     with open(path, "ab") as f:
-        pacsv.write_csv(pa.table({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}), f,
-                        pacsv.WriteOptions(delimiter=" ", include_header=False))
+        pacsv.write_csv(
+            pa.table({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}),
+            f,
+            pacsv.WriteOptions(delimiter=" ", include_header=False),
+        )
     return len(pts)
 
 
@@ -91,11 +94,21 @@ def one(kind: str, n: int, workdir: str) -> dict:
     res = fs.analyse(path)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     far, h_rel = _kinds_far(res)
-    return {"kind": kind, "n": res.cloud.n, "timings_s": dict(res.timings_s), "wall_s": wall, "cpu_s": cpu,
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "layout": res.fit.layout, "poles": list(res.fit.surface.n_poles),
-            "smoothing": list(res.fit.smoothing), "cg_iterations": res.fit.extra.get("cg_iterations"),
-            "kinds_far": far, "h_rel": h_rel, "load": [load0, os.getloadavg()[0]]}
+    return {
+        "kind": kind,
+        "n": res.cloud.n,
+        "timings_s": dict(res.timings_s),
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "layout": res.fit.layout,
+        "poles": list(res.fit.surface.n_poles),
+        "smoothing": list(res.fit.smoothing),
+        "cg_iterations": res.fit.extra.get("cg_iterations"),
+        "kinds_far": far,
+        "h_rel": h_rel,
+        "load": [load0, os.getloadavg()[0]],
+    }
 
 
 def main() -> None:
@@ -122,16 +135,28 @@ def main() -> None:
                 row = json.loads(out.splitlines()[-1])
                 if a.cli:
                     cloud = os.path.join(wd, f"{kind}_{n}.txt")
-                    cli = [sys.executable, "-m", "freeseg_cad.cli", "segment", cloud,
-                           "-o", os.path.join(wd, f"cli_{kind}_{n}_{len(rows)}"), "--quiet", "--no-toolpaths",
-                           "--outline", a.cli_outline]
+                    cli = [
+                        sys.executable,
+                        "-m",
+                        "freeseg_cad.cli",
+                        "segment",
+                        cloud,
+                        "-o",
+                        os.path.join(wd, f"cli_{kind}_{n}_{len(rows)}"),
+                        "--quiet",
+                        "--no-toolpaths",
+                        "--outline",
+                        a.cli_outline,
+                    ]
                     t0 = time.perf_counter()
                     subprocess.run(cli, check=True)
                     row["cli_s"] = time.perf_counter() - t0
                 rows.append(row)
                 print(_line(row), flush=True)
-    print("seconds wall (CPU of the process); total = read + fit + curvature, imports done before;"
-          " kinds: agreement beyond 2 mm of a kind change; H: relative RMS error of the mean curvature")
+    print(
+        "seconds wall (CPU of the process); total = read + fit + curvature, imports done before;"
+        " kinds: agreement beyond 2 mm of a kind change; H: relative RMS error of the mean curvature"
+    )
 
 
 def _line(r: dict) -> str:
@@ -140,11 +165,15 @@ def _line(r: dict) -> str:
     target = TARGETS_S.get((r["kind"], r["n"]))
     verdict = "" if target is None else f"  target {target:.0f} s: {'met' if total <= target else 'MISSED'}"
     cli = f"  CLI {r['cli_s']:.2f}" if "cli_s" in r else ""
-    return (f"{r['kind']:>9} {r['n']:>8}  " + "  ".join(f"{s} {t[s]:.2f}" for s in STAGES)
-            + f"  total {total:.2f} ({r['cpu_s']:.2f} CPU)  peak {r['peak_rss_mb']:.0f} MB"
-            f"  poles {r['poles'][0]}x{r['poles'][1]}  CG its {r['cg_iterations']}"
-            f"  kinds {r['kinds_far']:.2%}  H {r['h_rel']:.3f}  load {r['load'][0]:.1f}-{r['load'][1]:.1f}"
-            + cli + verdict)
+    return (
+        f"{r['kind']:>9} {r['n']:>8}  "
+        + "  ".join(f"{s} {t[s]:.2f}" for s in STAGES)
+        + f"  total {total:.2f} ({r['cpu_s']:.2f} CPU)  peak {r['peak_rss_mb']:.0f} MB"
+        f"  poles {r['poles'][0]}x{r['poles'][1]}  CG its {r['cg_iterations']}"
+        f"  kinds {r['kinds_far']:.2%}  H {r['h_rel']:.3f}  load {r['load'][0]:.1f}-{r['load'][1]:.1f}"
+        + cli
+        + verdict
+    )
 
 
 if __name__ == "__main__":

@@ -31,8 +31,10 @@ def _timed(xy, runs: int = 2):
 
 
 def part1(seeds: int) -> None:
-    print(f"{'pattern':9s} {'outline':7s} {'seed':>4s} {'points':>7s} {'spacing':>8s} {'area err':>9s} "
-          f"{'holes':>5s} {'hausdorff':>9s} {'vertices':>8s} {'time_s':>7s}  notices")
+    print(
+        f"{'pattern':9s} {'outline':7s} {'seed':>4s} {'points':>7s} {'spacing':>8s} {'area err':>9s} "
+        f"{'holes':>5s} {'hausdorff':>9s} {'vertices':>8s} {'time_s':>7s}  notices"
+    )
     for pattern in PATTERNS:
         for outline in OUTLINES:
             exact = workpiece_outline("paper", outline)
@@ -42,16 +44,20 @@ def part1(seeds: int) -> None:
                 err = out.area_xy_mm2 / exact.area_xy_mm2 - 1
                 haus = shapely.hausdorff_distance(out.polygon, exact.polygon)
                 nv = len(out.outer) + sum(len(h) for h in out.holes)
-                print(f"{pattern:9s} {outline:7s} {seed:4d} {len(pts):7d} {out.spacing_mm:8.3f} {err:+9.3%} "
-                      f"{len(out.holes):5d} {haus:9.3f} {nv:8d} {t:7.2f}  {[n.code for n in out.notices]}",
-                      flush=True)
+                print(
+                    f"{pattern:9s} {outline:7s} {seed:4d} {len(pts):7d} {out.spacing_mm:8.3f} {err:+9.3%} "
+                    f"{len(out.holes):5d} {haus:9.3f} {nv:8d} {t:7.2f}  {[n.code for n in out.notices]}",
+                    flush=True,
+                )
 
 
 def part2() -> None:
     big = dict(pattern="scattered", n_points=1_000_000)
-    for label, kw in (("grid 0.1 mm (1 002 001 points)", dict(pitch_mm=0.1)),
-                      ("scattered 1e6 points", big),
-                      ("scattered 1e6 points, disc", dict(big, outline="disc"))):
+    for label, kw in (
+        ("grid 0.1 mm (1 002 001 points)", dict(pitch_mm=0.1)),
+        ("scattered 1e6 points", big),
+        ("scattered 1e6 points, disc", dict(big, outline="disc")),
+    ):
         pts = sample_points(workpiece("paper"), **kw)
         out, t = _timed(pts[:, :2])
         exact = workpiece_outline("paper", kw.get("outline", "square")).area_xy_mm2

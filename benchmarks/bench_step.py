@@ -53,10 +53,16 @@ def main() -> None:
     seg = res.segmentation
     regions = seg.regions
     cams = [res.cam.regions[i].cam if res.cam is not None else {} for i in range(len(regions))]
-    parts = [S.AssemblyPart(r.id, r.shape, KIND_COLOURS[r.kind], S.region_attributes(r.id, r.kind, c))
-             for r, c in zip(regions, cams, strict=True)]
-    fig: dict = {"points": len(pts), "regions": len(regions), "segment_s": round(t_seg, 2),
-                 "load_1min_before": round(os.getloadavg()[0], 2)}
+    parts = [
+        S.AssemblyPart(r.id, r.shape, KIND_COLOURS[r.kind], S.region_attributes(r.id, r.kind, c))
+        for r, c in zip(regions, cams, strict=True)
+    ]
+    fig: dict = {
+        "points": len(pts),
+        "regions": len(regions),
+        "segment_s": round(t_seg, 2),
+        "load_1min_before": round(os.getloadavg()[0], 2),
+    }
     with tempfile.TemporaryDirectory() as tmp:
         asm = os.path.join(tmp, "assembly.step")
         fig["assembly_s"] = _timed(lambda: S.write_assembly_step(asm, parts), args.repeat)
@@ -65,14 +71,20 @@ def main() -> None:
             from freeseg_cad.occ.solid import block_solid
 
             block = ("workpiece", block_solid(res.surface, [r.shape for r in regions]), SOLID_COLOUR)
-            fig["assembly_solid_s"] = _timed(lambda: S.write_assembly_step(asm, parts, solid=block),
-                                             args.repeat)
+            fig["assembly_solid_s"] = _timed(
+                lambda: S.write_assembly_step(asm, parts, solid=block), args.repeat
+            )
             fig["assembly_solid_mb"] = round(os.path.getsize(asm) / 1e6, 2)
 
         def region_files():
             for p in parts:
-                S.write_region_step(os.path.join(tmp, f"{p.name}.step"), p.face, name=p.name, rgb=p.rgb,
-                                    attributes=p.attributes)
+                S.write_region_step(
+                    os.path.join(tmp, f"{p.name}.step"),
+                    p.face,
+                    name=p.name,
+                    rgb=p.rgb,
+                    attributes=p.attributes,
+                )
 
         fig["region_files_s"] = _timed(region_files, args.repeat)
         bnd = os.path.join(tmp, "boundaries.step")

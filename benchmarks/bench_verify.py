@@ -60,9 +60,15 @@ def run(outdir: Path, cell_mm: float, workers: int) -> dict:
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
     g = ver.grid
     return {
-        "workers": workers, "wall_s": wall, "cpu_s": cpu, "load": (load0, os.getloadavg()[0]),
-        "stages": ver.timings_s, "nodes": g.nx * g.ny, "cell_mm": ver.cell_mm,
-        "moves": sum(p.moves for p in ver.programs.values()), "programs": len(ver.programs),
+        "workers": workers,
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "load": (load0, os.getloadavg()[0]),
+        "stages": ver.timings_s,
+        "nodes": g.nx * g.ny,
+        "cell_mm": ver.cell_mm,
+        "moves": sum(p.moves for p in ver.programs.values()),
+        "programs": len(ver.programs),
         "summary": ver.summary(),
     }
 
@@ -84,11 +90,14 @@ def main(argv=None) -> int:
                 continue
             st = r["stages"]
             ratio = r["wall_s"] / TARGET_S
-            print(f"workers {w}: wall {r['wall_s']:.2f} s (target {TARGET_S:g} s: {ratio:.2f}x), "
-                  f"cpu {r['cpu_s']:.2f} s; setup {st['setup']:.2f}, sweep {st['sweep']:.2f}, "
-                  f"figures {st['figures']:.2f}; {r['nodes'] / 1e6:.2f}e6 nodes at {r['cell_mm']:g} mm, "
-                  f"{r['programs']} programs, {r['moves']} moves; "
-                  f"load {r['load'][0]:.1f} -> {r['load'][1]:.1f}", flush=True)
+            print(
+                f"workers {w}: wall {r['wall_s']:.2f} s (target {TARGET_S:g} s: {ratio:.2f}x), "
+                f"cpu {r['cpu_s']:.2f} s; setup {st['setup']:.2f}, sweep {st['sweep']:.2f}, "
+                f"figures {st['figures']:.2f}; {r['nodes'] / 1e6:.2f}e6 nodes at {r['cell_mm']:g} mm, "
+                f"{r['programs']} programs, {r['moves']} moves; "
+                f"load {r['load'][0]:.1f} -> {r['load'][1]:.1f}",
+                flush=True,
+            )
     print(r["summary"])
     return 0
 

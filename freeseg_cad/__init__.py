@@ -24,7 +24,22 @@ from .surface import BSplineSurface
 from .workpieces import WORKPIECES, sample_points, workpiece
 
 __all__ = [
-    "BSplineSurface", "CamError", "ExportError", "FitError", "FitOptions", "FitResult", "FreesegError",
-    "InputError", "PointCloud", "SegmentationResult", "TrimError", "WORKPIECES", "analyse", "fit_surface",
-    "read_cloud", "sample_points", "segment", "workpiece",
+    "BSplineSurface",
+    "CamError",
+    "ExportError",
+    "FitError",
+    "FitOptions",
+    "FitResult",
+    "FreesegError",
+    "InputError",
+    "PointCloud",
+    "SegmentationResult",
+    "TrimError",
+    "WORKPIECES",
+    "analyse",
+    "fit_surface",
+    "read_cloud",
+    "sample_points",
+    "segment",
+    "workpiece",
 ]

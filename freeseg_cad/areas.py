@@ -1,12 +1,12 @@
 """Surface areas of the regions of a partition, by Green's theorem (numpy/scipy, no OpenCascade).
 
-OpenCascade's precise ``BRepGProp`` integration costs a few ms per edge of a trimmed face (8.5 s
-for the ~1400 edges of a refined segmentation of ``paper``), so the areas are integrated here
-instead (:func:`partition_areas`): Green's theorem turns each region's surface area into a line
-integral over its straight boundary edges, with the inner integral tabulated per knot span. It
-agrees with ``BRepGProp`` at tolerance 1e-12 to ~1e-12 and at its usual 1e-9 (what
-``check_outdir.py invariants`` uses, which allows 1e-6) to ~1e-8, the accuracy of ``BRepGProp``
-itself there (``tests/test_trim.py``, ``tests/test_regions.py``). Its cost: docs/benchmarks.md.
+OpenCascade's precise ``BRepGProp`` integration costs time per edge of a trimmed face, far too much
+for the thousand-odd edges of a refined segmentation, so the areas are integrated here instead
+(:func:`partition_areas`): Green's theorem turns each region's surface area into a line integral over
+its straight boundary edges, with the inner integral tabulated per knot span. It agrees with
+``BRepGProp`` at tolerance 1e-12 to ~1e-12 and at its usual 1e-9 (what ``freeseg check`` uses, which
+allows 1e-6 per region) to ~1e-8, the accuracy of ``BRepGProp`` itself there (``tests/test_trim.py``,
+``tests/test_regions.py``). Both costs: docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -90,7 +90,7 @@ class _GridDensity:
 
         def along_v(a: np.ndarray, nu: int) -> np.ndarray:
             # the rows of ``a`` as splines in v: de Boor on the few basis functions that are
-            # not zero, not a dense (len(V), nv) basis matrix product (~10x faster at 303 poles)
+            # not zero, not a dense (len(V), nv) basis matrix product (docs/benchmarks.md)
             return BSpline(s.knots_v, np.ascontiguousarray(a.T), s.degree_v, extrapolate=True)(V, nu=nu).T
 
         if self.graph:
@@ -173,7 +173,7 @@ def partition_areas(
 
     bu = _breakpoints(surface.knots_u, surface.degree_u)
     bv = _breakpoints(surface.knots_v, surface.degree_v)
-    with threadpool_limits(limits=1):  # 3x faster than threaded BLAS on a shared 2-core machine
+    with threadpool_limits(limits=1):  # one BLAS thread: threaded BLAS was slower (docs/benchmarks.md)
         C, xc, total = _column_table(surface, bu, bv, qu, qv)
     bw = _bary_weights(xc)
     graph = _is_graph(surface)

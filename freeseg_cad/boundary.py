@@ -526,8 +526,14 @@ def refined_sites(
     RefinedSites
     """
     u0, u1, v0, v1 = _check_domain(domain)
-    ras = _kind_raster(np.asarray(uv, float), np.asarray(kinds).astype(np.int64), (u0, u1, v0, v1), raster_mm,
-                       n_kinds, smooth_cells)
+    ras = _kind_raster(
+        np.asarray(uv, float),
+        np.asarray(kinds).astype(np.int64),
+        (u0, u1, v0, v1),
+        raster_mm,
+        n_kinds,
+        smooth_cells,
+    )
     X, N, A, B = _boundary_samples(ras)
     spacing = float(spacing_mm)
     s_max = spacing * max(1.0, float(max_spacing_factor))
@@ -634,7 +640,9 @@ def _boundary_samples(ras: _KindRaster):
         t = np.clip(phi_a / np.where(phi_a - phi_b > 0, phi_a - phi_b, 1.0), 0.0, 1.0)
         pa_xy = np.column_stack([cu[ia], cv[ja]])
         pb_xy = np.column_stack([cu[ib], cv[jb]])
-        g = (1 - t)[:, None] * (gi[a, :, ia, ja] - gi[b, :, ia, ja]) + t[:, None] * (gi[a, :, ib, jb] - gi[b, :, ib, jb])
+        g = (1 - t)[:, None] * (gi[a, :, ia, ja] - gi[b, :, ia, ja]) + t[:, None] * (
+            gi[a, :, ib, jb] - gi[b, :, ib, jb]
+        )
         norm = np.hypot(g[:, 0], g[:, 1])
         g = np.where((norm > 1e-12)[:, None], g, pa_xy - pb_xy)
         xs.append(pa_xy + t[:, None] * (pb_xy - pa_xy))

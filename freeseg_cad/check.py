@@ -163,7 +163,7 @@ def _boundary_distance(points: np.ndarray, man: Manifest, box) -> np.ndarray:
         )
     import shapely
 
-    lines = shapely.multilinestrings([np.vstack([r, r[:1]]) for r in rings])
+    lines = shapely.MultiLineString([np.vstack([r, r[:1]]) for r in rings])  # rings of any lengths
     return shapely.distance(lines, shapely.points(points[:, :2]))
 
 
@@ -358,7 +358,7 @@ def check_outdir(
     problems["boundaries"] = _check_boundaries(out, man)
     problems["cam"] = _check_cam(man)
     if truth is not None:
-        # near-planar: under the design card's 500 mm radius, or under the run's own (scale-aware) tolerance
+        # near-planar: under 2e-3 /mm (radii over 500 mm), or under the run's own (scale-aware) tolerance
         pk = max(2e-3, float(man.classification.get("planar_curvature_per_mm") or 0.0))
         figures.update(classify_figures(out, truth, planar_k=pk))
         probs = []

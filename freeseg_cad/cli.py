@@ -1,7 +1,14 @@
-"""The ``freeseg`` command line (DESIGN.md).
+"""The ``freeseg`` command line: ``workpiece``, ``segment``, ``report``, ``check`` and ``verify``.
 
-Exit codes: 0 done; 2 bad input or usage (one line on stderr beginning ``freeseg: error:``);
-1 an internal failure (a message; the traceback only with ``--verbose``).
+What ``segment`` writes, and the exit codes, are specified in docs/format.md. Exit codes:
+
+- 0: done (for ``check`` and ``verify``: the OUTDIR passes);
+- 1: an internal failure, a worker process that died without a result included (one line on stderr
+  beginning ``freeseg: internal error:``; the traceback only with ``--verbose``), a closed output
+  pipe, or an OUTDIR that ``check`` or ``verify`` finds failing;
+- 2: bad input or usage: a bad option, or an input, setting or OUTDIR that cannot be used, a fit
+  that cannot be trusted, faces that cannot be built (one line on stderr beginning ``freeseg: error:``);
+- 130: interrupted by Ctrl-C or SIGTERM (``freeseg: interrupted; nothing was written``).
 """
 
 from __future__ import annotations
@@ -22,13 +29,16 @@ class _Parser(argparse.ArgumentParser):
 
 def _number(name, *, strict: bool):
     """argparse type: a finite number > 0 (``strict``) or >= 0."""
+
     def conv(s):
         try:
             v = float(s)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} {s!r} is not a number") from None
         if not (v == v and v != float("inf") and (v > 0 if strict else v >= 0)):
-            raise argparse.ArgumentTypeError(f"{name} {s!r} must be a {'positive number' if strict else 'number >= 0'}")
+            raise argparse.ArgumentTypeError(
+                f"{name} {s!r} must be a {'positive number' if strict else 'number >= 0'}"
+            )
         return v
 
     return conv
@@ -52,22 +62,47 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("name", help="peaks, saddle, bumps or paper")
     w.add_argument("-o", "--output", required=True, metavar="CLOUD.txt", help="cloud file to write (x y z)")
     w.add_argument("--size-mm", type=_positive("--size-mm"), default=100.0, help="edge length (default 100)")
-    w.add_argument("--pitch-mm", type=_positive("--pitch-mm"), default=None,
-                   help="grid pitch (default 1 mm), ring or line spacing (default 0.5 mm)")
-    w.add_argument("--noise-mm", type=_nonneg("--noise-mm"), default=0.0035,
-                   help="z noise sigma (default 0.0035)")
+    w.add_argument(
+        "--pitch-mm",
+        type=_positive("--pitch-mm"),
+        default=None,
+        help="grid pitch (default 1 mm), ring or line spacing (default 0.5 mm)",
+    )
+    w.add_argument(
+        "--noise-mm", type=_nonneg("--noise-mm"), default=0.0035, help="z noise sigma (default 0.0035)"
+    )
     w.add_argument("--seed", type=int, default=0)
     w.add_argument("--scattered", action="store_true", help="random (x, y): the same as --pattern scattered")
-    w.add_argument("--pattern", choices=("grid", "rings", "lines", "scattered"), default=None,
-                   help="grid (default), rings (CMM circles), lines (laser line scanner) or scattered")
-    w.add_argument("--outline", choices=("square", "disc", "L", "holes"), default="square",
-                   help="square (default), disc (round part), L (L-shaped plate), holes (plate with holes)")
-    w.add_argument("--along-mm", type=_positive("--along-mm"), default=None,
-                   help="spacing along a ring (default: the ring spacing) or a line (a tenth of the spacing)")
-    w.add_argument("--jitter-mm", type=_nonneg("--jitter-mm"), default=None,
-                   help="xy jitter sigma (default: a tenth of the line spacing for lines, else 0)")
-    w.add_argument("--points", type=int, default=None, help="points of a scattered cloud (default: as the grid)")
-    w.add_argument("--step", metavar="SOLID.step", help="also write the solid workpiece (block, free-form top)")
+    w.add_argument(
+        "--pattern",
+        choices=("grid", "rings", "lines", "scattered"),
+        default=None,
+        help="grid (default), rings (CMM circles), lines (laser line scanner) or scattered",
+    )
+    w.add_argument(
+        "--outline",
+        choices=("square", "disc", "L", "holes"),
+        default="square",
+        help="square (default), disc (round part), L (L-shaped plate), holes (plate with holes)",
+    )
+    w.add_argument(
+        "--along-mm",
+        type=_positive("--along-mm"),
+        default=None,
+        help="spacing along a ring (default: the ring spacing) or a line (a tenth of the spacing)",
+    )
+    w.add_argument(
+        "--jitter-mm",
+        type=_nonneg("--jitter-mm"),
+        default=None,
+        help="xy jitter sigma (default: a tenth of the line spacing for lines, else 0)",
+    )
+    w.add_argument(
+        "--points", type=int, default=None, help="points of a scattered cloud (default: as the grid)"
+    )
+    w.add_argument(
+        "--step", metavar="SOLID.step", help="also write the solid workpiece (block, free-form top)"
+    )
     w.add_argument("--truth", metavar="TRUTH.npz", help="also write exact x, y, K, H, k1, k2, cls per point")
     w.add_argument("--verbose", action="store_true")
 
@@ -75,29 +110,58 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("cloud", help="x y z text (.txt/.xyz/.csv), .ply or .npy")
     s.add_argument("-o", "--output", required=True, metavar="OUTDIR")
     s.add_argument("--clusters", default="auto", help="fuzzy c-means clusters per kind: auto or N")
-    s.add_argument("--boundary", choices=("refined", "paper"), default="refined",
-                   help="refined (default): Voronoi regions that follow the kind boundaries; paper: plain Voronoi")
+    s.add_argument(
+        "--boundary",
+        choices=("refined", "paper"),
+        default="refined",
+        help="refined (default): Voronoi regions that follow the kind boundaries; paper: plain Voronoi",
+    )
     s.add_argument("--scallop-mm", type=_positive("--scallop-mm"), default=0.05)
-    s.add_argument("--tools", metavar="TOOLS.toml", default=None, help="tool library (or preset: default, paper)")
+    s.add_argument(
+        "--tools", metavar="TOOLS.toml", default=None, help="tool library (or preset: default, paper)"
+    )
     s.add_argument("--machine", metavar="MACHINE.toml", default=None, help="machine profile (or preset)")
-    s.add_argument("--outline", choices=("data", "box"), default="data",
-                   help="data (default): the regions tile the measured part's outline, found from the samples "
-                        "(round parts, holes); box: the samples' bounding rectangle")
+    s.add_argument(
+        "--outline",
+        choices=("data", "box"),
+        default="data",
+        help="data (default): the regions tile the measured part's outline, found from the samples "
+        "(round parts, holes); box: the samples' bounding rectangle",
+    )
     s.add_argument("--no-toolpaths", action="store_true", help="skip tool paths and the comparison")
-    s.add_argument("--no-verify", action="store_true",
-                   help="skip the simulation of the written G-code (freeseg verify OUTDIR does it later)")
+    s.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="skip the simulation of the written G-code (freeseg verify OUTDIR does it later)",
+    )
     s.add_argument("--solid", action="store_true", help="put the workpiece block into assembly.step")
-    s.add_argument("--work-zero", choices=("cloud", "top-centre", "corner"), default="cloud",
-                   help="program zero of the G-code, region STEP and DXF: the cloud's origin (default), the "
-                        "part's highest point above its xy centre, or its (x min, y min) corner at that height")
-    s.add_argument("--work-offset", choices=tuple(f"G{n}" for n in range(54, 60)), default="G54",
-                   help="the work offset the programs select (default G54)")
-    s.add_argument("--smoothing", type=_nonneg("--smoothing"), default=None,
-                   help="fixed relative smoothing of the fit (default: chosen by GCV)")
+    s.add_argument(
+        "--work-zero",
+        choices=("cloud", "top-centre", "corner"),
+        default="cloud",
+        help="program zero of the G-code, region STEP and DXF: the cloud's origin (default), the "
+        "part's highest point above its xy centre, or its (x min, y min) corner at that height",
+    )
+    s.add_argument(
+        "--work-offset",
+        choices=tuple(f"G{n}" for n in range(54, 60)),
+        default="G54",
+        help="the work offset the programs select (default G54)",
+    )
+    s.add_argument(
+        "--smoothing",
+        type=_nonneg("--smoothing"),
+        default=None,
+        help="fixed relative smoothing of the fit (default: chosen by GCV)",
+    )
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--workers", default="auto", metavar="N|auto|dask://HOST:PORT",
-                   help="where independent jobs run: 1 = this process only, N worker processes (default: one "
-                        "per CPU), or a Dask scheduler")
+    s.add_argument(
+        "--workers",
+        default="auto",
+        metavar="N|auto|dask://HOST:PORT",
+        help="where independent jobs run: 1 = this process only, N worker processes (default: one "
+        "per CPU), or a Dask scheduler",
+    )
     s.add_argument("--force", action="store_true", help="replace a non-empty OUTDIR (after success)")
     s.add_argument("--no-report", action="store_true", help="skip report.html and plots/")
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -109,18 +173,30 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("check", help="check an OUTDIR against its format (tiling, areas, STEP, attributes)")
     c.add_argument("outdir")
-    c.add_argument("--truth", metavar="TRUTH.npz", help="also compare the kinds with exact ones (freeseg workpiece --truth)")
+    c.add_argument(
+        "--truth",
+        metavar="TRUTH.npz",
+        help="also compare the kinds with exact ones (freeseg workpiece --truth)",
+    )
     c.add_argument("--no-geometry", action="store_true", help="skip reading the STEP files back")
     c.add_argument("--verbose", action="store_true")
 
     v = sub.add_parser("verify", help="simulate OUTDIR's G-code on its fitted surface: exit 0 pass, 1 fail")
     v.add_argument("outdir")
-    v.add_argument("--cell-mm", type=_positive("--cell-mm"), default=None,
-                   help="z-map node spacing (default: from the scallop and the smallest ball)")
+    v.add_argument(
+        "--cell-mm",
+        type=_positive("--cell-mm"),
+        default=None,
+        help="z-map node spacing (default: from the scallop and the smallest ball)",
+    )
     v.add_argument("--png", metavar="MAP.png", default=None, help="also write the residual-material map")
     v.add_argument("--json", action="store_true", help="print the manifest's verification object instead")
-    v.add_argument("--workers", default="auto", metavar="N|auto|dask://HOST:PORT",
-                   help="where the programs are simulated (as for segment)")
+    v.add_argument(
+        "--workers",
+        default="auto",
+        metavar="N|auto|dask://HOST:PORT",
+        help="where the programs are simulated (as for segment)",
+    )
     v.add_argument("--verbose", action="store_true")
     return p
 
@@ -140,9 +216,18 @@ def _cmd_workpiece(a) -> int:
     wp = workpiece(a.name, a.size_mm)
     if a.points is not None and a.points < 1:
         raise InputError(f"--points {a.points}: give a positive number of points")
-    pts = sample_points(wp, pattern=a.pattern, outline=a.outline, pitch_mm=a.pitch_mm, along_mm=a.along_mm,
-                        noise_mm=a.noise_mm, jitter_mm=a.jitter_mm, seed=a.seed, scattered=a.scattered,
-                        n_points=a.points)
+    pts = sample_points(
+        wp,
+        pattern=a.pattern,
+        outline=a.outline,
+        pitch_mm=a.pitch_mm,
+        along_mm=a.along_mm,
+        noise_mm=a.noise_mm,
+        jitter_mm=a.jitter_mm,
+        seed=a.seed,
+        scattered=a.scattered,
+        n_points=a.points,
+    )
     out = Path(a.output)
     if out.is_dir():
         raise InputError(f"{out}: is a folder; give a file name for the cloud")
@@ -157,8 +242,10 @@ def _cmd_workpiece(a) -> int:
         os.replace(tmp, a.truth)
     if a.step:
         _write_workpiece_step(wp, a.pitch_mm if a.pattern in (None, "grid") else None, Path(a.step))
-    print(f"freeseg: wrote {len(pts)} points to {out}" + (f" and the solid to {a.step}" if a.step else ""),
-          file=sys.stderr)
+    print(
+        f"freeseg: wrote {len(pts)} points to {out}" + (f" and the solid to {a.step}" if a.step else ""),
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -171,12 +258,14 @@ def _workpiece_header(a) -> str:
     if a.outline != "square":
         extra += f", outline {a.outline}"
     pitch = a.pitch_mm or {"rings": 0.5, "lines": 0.5}.get(pattern, 1.0) * min(1.0, a.size_mm / 100)
-    return (f"# freeseg workpiece {a.name}: size {a.size_mm:g} mm, pitch {pitch:g} mm, "
-            f"noise {a.noise_mm:g} mm, seed {a.seed}{extra}\n")
+    return (
+        f"# freeseg workpiece {a.name}: size {a.size_mm:g} mm, pitch {pitch:g} mm, "
+        f"noise {a.noise_mm:g} mm, seed {a.seed}{extra}\n"
+    )
 
 
 def _write_cloud(path: Path, pts, header: str) -> None:
-    """x y z text, atomically (pyarrow's CSV writer: ~1 s for 1e6 rows)."""
+    """x y z text, atomically (pyarrow's CSV writer)."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
@@ -186,7 +275,9 @@ def _write_cloud(path: Path, pts, header: str) -> None:
             f.write(header.encode())
             t = pa.table({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]})
             f.write(b"x y z\n")
-            pacsv.write_csv(t, f, pacsv.WriteOptions(delimiter=" ", quoting_style="none", include_header=False))
+            pacsv.write_csv(
+                t, f, pacsv.WriteOptions(delimiter=" ", quoting_style="none", include_header=False)
+            )
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -223,12 +314,32 @@ def _cmd_segment(a) -> int:
     prog = Progress(total=9, enabled=not a.quiet)
     try:
         with open_executor(workers) as ex:
-            res = segment(a.cloud, clusters=a.clusters, boundary=a.boundary, scallop_mm=a.scallop_mm,
-                          tools=a.tools, machine=a.machine, toolpaths=not a.no_toolpaths,
-                          smoothing=a.smoothing, seed=a.seed, progress=prog, executor=ex, solid=a.solid,
-                          outline=a.outline, work_zero=a.work_zero, work_offset=a.work_offset)
-            res.export(a.output, force=a.force, solid=a.solid, report=not a.no_report, progress=prog,
-                       executor=ex, verify=not a.no_verify)
+            res = segment(
+                a.cloud,
+                clusters=a.clusters,
+                boundary=a.boundary,
+                scallop_mm=a.scallop_mm,
+                tools=a.tools,
+                machine=a.machine,
+                toolpaths=not a.no_toolpaths,
+                smoothing=a.smoothing,
+                seed=a.seed,
+                progress=prog,
+                executor=ex,
+                solid=a.solid,
+                outline=a.outline,
+                work_zero=a.work_zero,
+                work_offset=a.work_offset,
+            )
+            res.export(
+                a.output,
+                force=a.force,
+                solid=a.solid,
+                report=not a.no_report,
+                progress=prog,
+                executor=ex,
+                verify=not a.no_verify,
+            )
     finally:
         prog.close()
     from .manifest import read_manifest
@@ -238,8 +349,11 @@ def _cmd_segment(a) -> int:
         print(notice.line(), file=sys.stderr)
     if man.verification and not a.quiet:
         v = man.verification
-        print(f"freeseg: simulation of the written G-code: {'PASS' if v.get('passed') else 'FAIL'} "
-              "(freeseg verify OUTDIR for the figures)", file=sys.stderr)
+        print(
+            f"freeseg: simulation of the written G-code: {'PASS' if v.get('passed') else 'FAIL'} "
+            "(freeseg verify OUTDIR for the figures)",
+            file=sys.stderr,
+        )
     if not a.quiet:
         c = res.cam.comparison if res.cam is not None else None
         msg = f"freeseg: {len(res.regions)} regions written to {a.output}"
@@ -302,8 +416,13 @@ def main(argv: list[str] | None = None) -> int:
     a = parser.parse_args(argv)
     verbose = getattr(a, "verbose", False)
     try:
-        fn = {"workpiece": _cmd_workpiece, "segment": _cmd_segment, "report": _cmd_report,
-              "check": _cmd_check, "verify": _cmd_verify}[a.command]
+        fn = {
+            "workpiece": _cmd_workpiece,
+            "segment": _cmd_segment,
+            "report": _cmd_report,
+            "check": _cmd_check,
+            "verify": _cmd_verify,
+        }[a.command]
         from .executor import sigterm_as_interrupt
 
         with sigterm_as_interrupt():  # for the whole command, like Ctrl-C: one line, exit 130
@@ -322,15 +441,19 @@ def main(argv: list[str] | None = None) -> int:
             import traceback
 
             traceback.print_exc()
-        sys.stderr.write(f"freeseg: internal error: {exc}; this is a fault of freeseg_cad or a library it uses, "
-                         "not of the input (rerun with --workers 1 --verbose for details)\n")
+        sys.stderr.write(
+            f"freeseg: internal error: {exc}; this is a fault of freeseg_cad or a library it uses, "
+            "not of the input (rerun with --workers 1 --verbose for details)\n"
+        )
         return 1
     except Exception as exc:  # an internal failure: say so, trace only on request
         if verbose:
             import traceback
 
             traceback.print_exc()
-        sys.stderr.write(f"freeseg: internal error: {type(exc).__name__}: {exc} (rerun with --verbose for details)\n")
+        sys.stderr.write(
+            f"freeseg: internal error: {type(exc).__name__}: {exc} (rerun with --verbose for details)\n"
+        )
         return 1
 
 

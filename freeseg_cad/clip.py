@@ -161,8 +161,13 @@ def clip_partition(part: Partition, outline, *, tol_rel: float = 1e-9) -> Clippe
     keep = (R >= 0).any(axis=1)  # the edges of sliver pieces left out
     E, R = E[keep], R[keep]
     remap = np.cumsum(keep) - 1
-    new_loops = [tuple(np.where(lp >= 0, remap[np.where(lp >= 0, lp, 0)], ~remap[np.where(lp < 0, ~lp, 0)])
-                       for lp in map(np.asarray, lps)) for lps in new_loops]
+    new_loops = [
+        tuple(
+            np.where(lp >= 0, remap[np.where(lp >= 0, lp, 0)], ~remap[np.where(lp < 0, ~lp, 0)])
+            for lp in map(np.asarray, lps)
+        )
+        for lps in new_loops
+    ]
     used, inv = np.unique(E.ravel(), return_inverse=True)
     V, E = V[used], inv.reshape(-1, 2)
     clipped = Partition(domain=part.domain, vertices=V, edges=E, edge_regions=R, loops=tuple(new_loops))

@@ -41,8 +41,9 @@ class Tolerances:
         sign. This keeps cylinder-like (parabolic) areas from flickering between concave and
         saddle on noise.
     edge_tol_mm : float
-        Tolerance of the 3D edge curves built on trimmed faces (DESIGN.md: ~1e-7 survives a STEP
-        round trip, the default tolerance did not).
+        Tolerance of the 3D edge curves built on trimmed faces: at ~1e-7 mm a face's area survives a
+        STEP round trip; curves built at OpenCascade's default tolerance changed it by ~2e-6
+        (docs/step.md).
     """
 
     planar_radius_factor: float = 5.0

@@ -1,6 +1,6 @@
 """Gaussian, mean and principal curvatures of a surface and the paper's classification.
 
-Sign convention (DESIGN.md): the surface normal points up (+z for the graph surfaces of this
+Sign convention (docs/format.md, Conventions): the surface normal points up (+z for the graph surfaces of this
 project), so a bowl has H > 0, and a positive principal curvature is concave: the side a ball-end
 tool sits on. The concave radius ``1 / k1`` (``k1 > 0``) is the largest ball that does not gouge.
 """
@@ -14,8 +14,15 @@ import numpy as np
 from .constants import KIND_CODES, TOL, Tolerances
 from .surface import BSplineSurface
 
-__all__ = ["Curvature", "curvature_from_derivatives", "graph_curvature", "surface_curvature",
-           "sample_curvature", "classify", "planar_curvature"]
+__all__ = [
+    "Curvature",
+    "curvature_from_derivatives",
+    "graph_curvature",
+    "surface_curvature",
+    "sample_curvature",
+    "classify",
+    "planar_curvature",
+]
 
 
 @dataclass(frozen=True)
@@ -60,7 +67,7 @@ def curvature_from_derivatives(d: dict) -> Curvature:
     Curvature
         Arrays flattened to (n,).
     """
-    # component-wise on (n,) arrays: ~3x faster than cross/einsum on (n, 3) at 1e6 points
+    # component-wise on (n,) arrays, not cross/einsum on (n, 3): faster (docs/benchmarks.md)
     names = ("Su", "Sv", "Suu", "Suv", "Svv")
     su, sv, suu, suv, svv = (np.asarray(d[k], float).reshape(-1, 3).T for k in names)
     nx = su[1] * sv[2] - su[2] * sv[1]
@@ -135,7 +142,8 @@ def classify(c: Curvature, *, planar_k: float, tol: Tolerances = TOL) -> np.ndar
     saddle = (c.k1 > 0) & (c.k2 < 0) & (small >= tol.umbilic_factor * planar_k)
     concave = ~saddle & (c.H > 0)
     planar = big < planar_k
-    kind = np.where(saddle, KIND_CODES["saddle"],
-                    np.where(concave, KIND_CODES["concave"], KIND_CODES["convex"]))
+    kind = np.where(
+        saddle, KIND_CODES["saddle"], np.where(concave, KIND_CODES["concave"], KIND_CODES["convex"])
+    )
     kind[planar] = KIND_CODES["convex"]
     return kind.astype(np.int8)

@@ -153,8 +153,9 @@ def write_region_dxf(
         layer.rgb = tuple(int(round(255 * float(c))) for c in rgb)
     msp = doc.modelspace()
     for ring in rings:
-        msp.add_lwpolyline(ring.tolist(), format="xy", close=True, dxfattribs={"layer": region_id,
-                                                                                 "color": colors.BYLAYER})
+        msp.add_lwpolyline(
+            ring.tolist(), format="xy", close=True, dxfattribs={"layer": region_id, "color": colors.BYLAYER}
+        )
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -195,6 +196,11 @@ def read_region_dxf(path: str | os.PathLike) -> RegionOutline:
     rings.sort(key=lambda r: -abs(Polygon(r).area))
     outer, holes = rings[0], tuple(rings[1:])
     units = int(doc.header.get("$INSUNITS", 0))
-    return RegionOutline(layer=layers.pop(), outer=outer, holes=holes, units=units,
-                         closed=all(e.closed for e in lines),
-                         area_xy_mm2=float(Polygon(outer, holes).area))
+    return RegionOutline(
+        layer=layers.pop(),
+        outer=outer,
+        holes=holes,
+        units=units,
+        closed=all(e.closed for e in lines),
+        area_xy_mm2=float(Polygon(outer, holes).area),
+    )

@@ -1,4 +1,4 @@
-"""Writing OUTDIR (DESIGN.md): manifest, per-point table, region STEP files, assembly, setup sheet.
+"""Writing OUTDIR (docs/format.md): manifest, per-point table, region STEP files, assembly, setup sheet.
 
 Atomic: everything is built in a temporary folder beside OUTDIR and moved into place only when
 complete. An existing non-empty OUTDIR is refused unless ``force``, and then replaced only after
@@ -169,7 +169,7 @@ def manifest_of(res) -> Manifest:
             "time": "s (toolpath, comparison), min (setup sheet)",
             "speed": "rpm",
             "feed": "mm/min",
-            "curvature": "1/mm",
+            "curvature": "1/mm (k1, k2, H), 1/mm² (K)",
         },
         input={"path": res.cloud.path, "points": res.cloud.n, "sha256": res.cloud.sha256},
         fit=res.fit.report(),

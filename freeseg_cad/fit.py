@@ -160,8 +160,13 @@ class FitResult:
             d = self.spline.derivatives(u, v, which=tuple(names))
             return {names[w]: d[w] for w in names}
         d = self.surface.derivatives(u, v, 2)
-        return {"fx": d["Su"][:, 2], "fy": d["Sv"][:, 2], "fxx": d["Suu"][:, 2], "fxy": d["Suv"][:, 2],
-                "fyy": d["Svv"][:, 2]}
+        return {
+            "fx": d["Su"][:, 2],
+            "fy": d["Sv"][:, 2],
+            "fxx": d["Suu"][:, 2],
+            "fxy": d["Suv"][:, 2],
+            "fyy": d["Svv"][:, 2],
+        }
 
     def report(self) -> dict:
         """The manifest's ``fit`` object."""
@@ -288,4 +293,3 @@ def fit_surface(points: np.ndarray, options: FitOptions | None = None, *, progre
         noise_mm=estimate_noise(pts[used, :2], pts[used, 2], done.spline.grid),
         height_step_mm=height_step(pts[:, 2]),
     )
-

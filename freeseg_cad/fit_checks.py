@@ -122,31 +122,65 @@ def fit_notices(fit: FitResult, *, allowance_mm: float = 0.3) -> list[Notice]:
     out = []
     rms, mx, noise = fit.rms_deviation_mm, fit.max_deviation_mm, fit.noise_mm
     if rms > NOISE_RATIO * noise and rms > FLOOR_MM:
-        out.append(Notice("fit_above_noise", (
-            f"the fitted surface misses the samples by {rms * 1e3:.1f} µm RMS (at most {mx * 1e3:.0f} µm) "
-            f"while the samples scatter by only {noise * 1e3:.1f} µm about their local shape: the surface "
-            "does not follow the part everywhere (steps, edges or overhangs a smooth height field cannot "
-            "follow, features finer than the knot spacing, or several surfaces in one cloud), so curvature "
-            "and kinds are unreliable there; look at the z_fit deviation in points.csv, split the cloud "
-            "into single smooth surfaces, or measure more densely")))
+        out.append(
+            Notice(
+                "fit_above_noise",
+                (
+                    f"the fitted surface misses the samples by {rms * 1e3:.1f} µm RMS (at most "
+                    f"{mx * 1e3:.0f} µm) "
+                    f"while the samples scatter by only {noise * 1e3:.1f} µm about their local "
+                    "shape: the surface "
+                    "does not follow the part everywhere (steps, edges or overhangs a smooth height "
+                    "field cannot "
+                    "follow, features finer than the knot spacing, or several surfaces in one "
+                    "cloud), so curvature "
+                    "and kinds are unreliable there; look at the z_fit deviation in points.csv, "
+                    "split the cloud "
+                    "into single smooth surfaces, or measure more densely"
+                ),
+            )
+        )
     if rms > ALLOWANCE_SHARE * allowance_mm:
-        out.append(Notice("fit_above_allowance", (
-            f"the fitted surface misses the samples by {rms * 1e3:.0f} µm RMS (at most {mx * 1e3:.0f} µm), "
-            f"more than a tenth of the {allowance_mm:g} mm finishing allowance: tool paths on this surface "
-            "may leave material or cut into the part by that much; check the measurement (noise, "
-            "fixturing, quantised or filtered heights) before machining, or raise the allowance")))
+        out.append(
+            Notice(
+                "fit_above_allowance",
+                (
+                    f"the fitted surface misses the samples by {rms * 1e3:.0f} µm RMS (at most "
+                    f"{mx * 1e3:.0f} µm), "
+                    f"more than a tenth of the {allowance_mm:g} mm finishing allowance: tool paths "
+                    "on this surface "
+                    "may leave material or cut into the part by that much; check the measurement (noise, "
+                    "fixturing, quantised or filtered heights) before machining, or raise the allowance"
+                ),
+            )
+        )
     step = fit.height_step_mm
     if step > 0 and step / np.sqrt(12.0) > STEP_SHARE * max(noise, 1e-12):
         levels = int(round(np.ptp(fit.z_fit) / step)) + 1 if fit.z_fit.size else 0
-        out.append(Notice("quantised_heights", (
-            f"the heights come in steps of {step:.3g} mm (about {levels} levels): the rounding, not the "
-            "probe, sets the scatter, and the surface's curvature follows the terraces rather than the "
-            "part, so the kinds and regions are unreliable; export the cloud with more decimals or "
-            "measure without the height lattice")))
+        out.append(
+            Notice(
+                "quantised_heights",
+                (
+                    f"the heights come in steps of {step:.3g} mm (about {levels} levels): the "
+                    "rounding, not the "
+                    "probe, sets the scatter, and the surface's curvature follows the terraces "
+                    "rather than the "
+                    "part, so the kinds and regions are unreliable; export the cloud with more decimals or "
+                    "measure without the height lattice"
+                ),
+            )
+        )
     k = int(fit.outliers.size)
     if k:
-        out.append(Notice("outliers_dropped", (
-            f"{k} sample{'s' if k > 1 else ''} ({k / max(len(fit.uv), 1):.2%}) stood out from their "
-            "neighbours as probe misfires and were left out of the fit (manifest fit.outlier_indices): "
-            "check them; if they are real (a burr, a pin), the surface and its CAM ignore them")))
+        out.append(
+            Notice(
+                "outliers_dropped",
+                (
+                    f"{k} sample{'s' if k > 1 else ''} ({k / max(len(fit.uv), 1):.2%}) stood out from their "
+                    "neighbours as probe misfires and were left out of the fit (manifest "
+                    "fit.outlier_indices): "
+                    "check them; if they are real (a burr, a pin), the surface and its CAM ignore them"
+                ),
+            )
+        )
     return out

@@ -56,7 +56,6 @@ def _adapt_grid(Zh, ax, ay, ku, kv, mus, sigma):
     return blend(Cs, ici_choice(est, sd), step)
 
 
-
 def fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None) -> Solved:
     """The sandwich smoother on a complete grid: GCV over a 2D grid of (μx, μy), then the local
     adaptation.
@@ -140,8 +139,16 @@ def fit_grid(pts: np.ndarray, grid: GridLayout, opts: FitOptions, progress=None)
     ok = np.isfinite(corners).all(axis=0)
     between = np.abs(Fc - corners.mean(axis=0))[ok]
     kg = KnotGrid((grid.x[0], grid.y[0]), (grid.x[-1], grid.y[-1]), (len(ku) - 7, len(kv) - 7))
-    return Solved(clamped_surface(ku, kv, C), UniformSpline(kg, C), F[grid.ix, grid.iy], outliers,
-                  float(between.max()) if between.size else 0.0, "grid", mus, extra)
+    return Solved(
+        clamped_surface(ku, kv, C),
+        UniformSpline(kg, C),
+        F[grid.ix, grid.iy],
+        outliers,
+        float(between.max()) if between.size else 0.0,
+        "grid",
+        mus,
+        extra,
+    )
 
 
 def _isolated_spikes(r: np.ndarray, thr: float) -> np.ndarray:
@@ -190,5 +197,3 @@ def _gcv_grid(Zw, Zh, ax, ay, n_used):
         if gcv[j] < best:
             best, arg = gcv[j], (mus[i], mus[j])
     return float(arg[0]), float(arg[1])
-
-

@@ -26,8 +26,14 @@ import numpy as np
 
 from .fit_spline import CUBIC, PENALTY_ORDER, KnotGrid, local_basis
 
-__all__ = ["NormalEquations", "normal_equations", "supported", "marginal_gram", "RestrictedPenalty",
-           "PenalisedSolver"]
+__all__ = [
+    "NormalEquations",
+    "normal_equations",
+    "supported",
+    "marginal_gram",
+    "RestrictedPenalty",
+    "PenalisedSolver",
+]
 
 #: b_a(s) b_b(s) = sum_p _PRODUCTS[p, a, b] s^p
 _PRODUCTS = np.stack([[np.convolve(CUBIC[a], CUBIC[b]) for b in range(4)] for a in range(4)])
@@ -218,6 +224,7 @@ class RestrictedPenalty:
         m0, m1 = self.active.shape
         out = np.zeros((3, 9, 9, m0, m1))
         if self.full:  # Kronecker products: outer products of the axis matrices' diagonals
+
             def bands(M, m):
                 B = np.zeros((9, m))
                 for d in range(-4, 5):
@@ -249,8 +256,9 @@ class RestrictedPenalty:
                         cols = np.arange(c1 + 9 * b0, m1, 9)
                         cols = cols[cols + dj < m1]
                         if cols.size:
-                            out[:, di + 4, dj + 4, rows[:, None], cols[None, :]] = (
-                                T[:, (rows + di)[:, None], (cols + dj)[None, :]])
+                            out[:, di + 4, dj + 4, rows[:, None], cols[None, :]] = T[
+                                :, (rows + di)[:, None], (cols + dj)[None, :]
+                            ]
         if not self.full:
             out *= self.active
         return out
@@ -364,8 +372,15 @@ class PenalisedSolver:
             out[k] = Y
         return out
 
-    def solve(self, mus: list[tuple[float, float]], R: np.ndarray, *, x0: np.ndarray | None = None,
-              tol: float = 1e-9, max_iter: int = 2000) -> np.ndarray:
+    def solve(
+        self,
+        mus: list[tuple[float, float]],
+        R: np.ndarray,
+        *,
+        x0: np.ndarray | None = None,
+        tol: float = 1e-9,
+        max_iter: int = 2000,
+    ) -> np.ndarray:
         """Coefficients (k, m0, m1) solving the system at each ``mus[k]`` for right-hand sides ``R``
         (k, m0, m1) (relative residual under ``tol``, or ``max_iter`` iterations); zero on inactive
         coefficients. Block conjugate gradients: the systems share the Gram products, and each
@@ -401,6 +416,7 @@ class PenalisedSolver:
             rz = rz_new
         self.iterations.append(its)
         return X
+
 
 def marginal_gram(grid: KnotGrid, c: np.ndarray, axis: int, weights: np.ndarray) -> np.ndarray:
     """``sum_i w_i b(c_i) b(c_i)^T`` of one axis' basis at the samples' coordinates ``c`` (n,) mm with

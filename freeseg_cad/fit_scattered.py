@@ -317,8 +317,14 @@ def _between(grid: KnotGrid, surf, pts: np.ndarray, used: np.ndarray, max_pairs:
     return float(np.abs(surf.height(mid[:, 0], mid[:, 1]) - 0.5 * (pts[a, 2] + pts[b, 2])).max())
 
 
-def fit_scattered(pts: np.ndarray, opts: FitOptions, progress=None, *, grid: GridLayout | None = None,
-                  layout: str = "scattered"):
+def fit_scattered(
+    pts: np.ndarray,
+    opts: FitOptions,
+    progress=None,
+    *,
+    grid: GridLayout | None = None,
+    layout: str = "scattered",
+):
     """Penalised least squares on the points as they are: scattered clouds, grids with holes or with
     probe misfires left out (a knot per grid line there, as on a complete grid).
 
@@ -348,8 +354,11 @@ def _plane(kg: KnotGrid, x, y, z) -> tuple[np.ndarray, np.ndarray]:
 def _fit_scattered(pts: np.ndarray, opts: FitOptions, grid: GridLayout | None, layout: str):
     x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
     if grid is not None:
-        kg = KnotGrid((float(x.min()), float(y.min())), (float(x.max()), float(y.max())),
-                      (spans_for(grid.shape[0], opts), spans_for(grid.shape[1], opts)))
+        kg = KnotGrid(
+            (float(x.min()), float(y.min())),
+            (float(x.max()), float(y.max())),
+            (spans_for(grid.shape[0], opts), spans_for(grid.shape[1], opts)),
+        )
     else:
         kg = choose_knots(x, y, opts)
     zp, Cp = _plane(kg, x, y, z)

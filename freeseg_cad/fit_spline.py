@@ -257,8 +257,9 @@ def evaluate(grid: KnotGrid, C: np.ndarray, x: np.ndarray, y: np.ndarray, *, du:
     return derivatives(grid, C, x, y, which=((du, dv),))[(du, dv)]
 
 
-def derivatives(grid: KnotGrid, C: np.ndarray, x: np.ndarray, y: np.ndarray, *,
-                which=DERIVATIVES, chunk: int = 250_000) -> dict:
+def derivatives(
+    grid: KnotGrid, C: np.ndarray, x: np.ndarray, y: np.ndarray, *, which=DERIVATIVES, chunk: int = 250_000
+) -> dict:
     """Partial derivatives ``{(a, b): d^(a+b) f / dx^a dy^b}`` (n,) each of the spline of coefficients
     ``C`` (m0, m1) on ``grid`` at points (n,) mm: 16 coefficients a point, in chunks of ``chunk``."""
     x, y = np.asarray(x, float), np.asarray(y, float)

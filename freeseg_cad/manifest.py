@@ -28,7 +28,8 @@ __all__ = ["Manifest", "RegionRecord", "read_manifest", "FORMAT", "VERSION"]
 
 FORMAT = "freeseg-manifest"
 VERSION = 1
-#: Keys of a region's ``cam`` object that DESIGN.md requires.
+#: Keys a region's ``cam`` object must have (docs/format.md; :meth:`RegionRecord.from_json` refuses a
+#: ``cam`` without them).
 CAM_KEYS = (
     "tool_type",
     "tool_diameter_mm",
@@ -253,7 +254,8 @@ class Manifest:
         raise KeyError(region_id)
 
     def to_json(self) -> dict:
-        """The manifest as written to ``manifest.json`` (DESIGN.md keys first)."""
+        """The manifest as written to ``manifest.json`` (keys in the order of docs/format.md, unknown
+        ones last)."""
         return {
             "format": FORMAT,
             "version": VERSION,

@@ -336,16 +336,23 @@ def _alpha_shape(sites, kept, weight, s_med) -> tuple[object, list]:
     if len(pieces) > 1:
         inside = shapely.intersects_xy(main.buffer(1e-6 * s_med), sites[:, 0], sites[:, 1])
         share = float(weight[inside].sum() / weight.sum())
-        notes.append(Notice(
-            "outline_pieces",
-            f"the samples fall apart into {len(pieces)} separate pieces; the outline is the largest, "
-            f"with {share:.1%} of the samples, and the others are left out: check for stray or "
-            "misplaced scans, or give --outline box to keep the whole rectangle"))
+        notes.append(
+            Notice(
+                "outline_pieces",
+                f"the samples fall apart into {len(pieces)} separate pieces; the outline is the largest, "
+                f"with {share:.1%} of the samples, and the others are left out: check for stray or "
+                "misplaced scans, or give --outline box to keep the whole rectangle",
+            )
+        )
     if stray:
-        notes.append(Notice(
-            "outline_stray_samples",
-            f"{stray} samples lie more than {ALPHA_FACTOR:g} spacings away from any other and are outside "
-            "the outline: they may be spikes or fixture points; remove them or give --outline box"))
+        notes.append(
+            Notice(
+                "outline_stray_samples",
+                f"{stray} samples lie more than {ALPHA_FACTOR:g} spacings away from any other and "
+                "are outside "
+                "the outline: they may be spikes or fixture points; remove them or give --outline box",
+            )
+        )
     return main, notes
 
 
@@ -531,17 +538,23 @@ def _hole_notices(poly, s_med: float) -> list:
     areas = sorted(Polygon(r).area for r in poly.interiors)
     notes = []
     if len(areas) > MANY_HOLES:
-        notes.append(Notice(
-            "outline_many_holes",
-            f"the outline has {len(areas)} holes (gaps in the samples wider than about "
-            f"{2 * ALPHA_FACTOR:g} spacings): if the part has fewer, the measurement left gaps "
-            "(shadowed or missing scan lines) that are now left unsurfaced; remeasure them or give "
-            "--outline box"))
+        notes.append(
+            Notice(
+                "outline_many_holes",
+                f"the outline has {len(areas)} holes (gaps in the samples wider than about "
+                f"{2 * ALPHA_FACTOR:g} spacings): if the part has fewer, the measurement left gaps "
+                "(shadowed or missing scan lines) that are now left unsurfaced; remeasure them or give "
+                "--outline box",
+            )
+        )
     small = [a for a in areas if a < np.pi * (SMALL_HOLE_SPACINGS * s_med) ** 2]
     if small:
-        notes.append(Notice(
-            "outline_small_holes",
-            f"{len(small)} of the outline's holes are small (the smallest {small[0]:.3g} mm², a few "
-            f"spacings of {s_med:.3g} mm across): real holes, or gaps in the measurement? Gaps "
-            "are left unsurfaced; remeasure them or give --outline box"))
+        notes.append(
+            Notice(
+                "outline_small_holes",
+                f"{len(small)} of the outline's holes are small (the smallest {small[0]:.3g} mm², a few "
+                f"spacings of {s_med:.3g} mm across): real holes, or gaps in the measurement? Gaps "
+                "are left unsurfaced; remeasure them or give --outline box",
+            )
+        )
     return notes

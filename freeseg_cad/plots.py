@@ -33,8 +33,17 @@ from .plotdata import PlotData
 __all__ = ["PLOT_FILES", "write_plots", "Raster", "raster", "map_extent", "label_segments", "NUMBERED_ABOVE"]
 
 #: Every plot the report can hold, in page order (a plot without its data is left out).
-PLOT_FILES = ("kind_map.png", "regions.png", "residual.png", "clusters.png", "tools.png", "comparison.png",
-              "K_map.png", "H_map.png", "deviation.png")
+PLOT_FILES = (
+    "kind_map.png",
+    "regions.png",
+    "residual.png",
+    "clusters.png",
+    "tools.png",
+    "comparison.png",
+    "K_map.png",
+    "H_map.png",
+    "deviation.png",
+)
 DPI = 110
 #: The map canvas (in) and the rectangle its axes box fits in (px from the lower left): room for
 #: the title above and a legend or colour bar on the right (the PNG is cropped to what is drawn).
@@ -45,6 +54,7 @@ _PNG_LEVEL = 3
 _BLANK = (255, 255, 255, 0)
 #: With more regions than this the maps label them with the ids' numbers (``R07`` -> ``7``).
 NUMBERED_ABOVE = 40
+
 
 # ------------------------------------------------------------------------------------------------
 # manifest pieces
@@ -101,8 +111,9 @@ class Raster:
 def _grid_extent(grid) -> tuple[float, float, float, float]:
     du = (grid.x[-1] - grid.x[0]) / max(len(grid.x) - 1, 1)
     dv = (grid.y[-1] - grid.y[0]) / max(len(grid.y) - 1, 1)
-    return tuple(float(e) for e in (grid.x[0] - du / 2, grid.x[-1] + du / 2,
-                                    grid.y[0] - dv / 2, grid.y[-1] + dv / 2))
+    return tuple(
+        float(e) for e in (grid.x[0] - du / 2, grid.x[-1] + du / 2, grid.y[0] - dv / 2, grid.y[-1] + dv / 2)
+    )
 
 
 def map_extent(d: PlotData) -> tuple[float, float, float, float]:
@@ -145,7 +156,8 @@ def raster(d: PlotData, width_px: int, height_px: int) -> Raster:
         centres = np.column_stack([np.tile(cu, nv), np.repeat(cv, nu)])
         spacing = math.sqrt(max((u1 - u0) * (v1 - v0), h * h) / d.n)
         dist, i = cKDTree(np.column_stack([d.u, d.v])).query(
-            centres, distance_upper_bound=max(2.0 * spacing, 1.5 * h))
+            centres, distance_upper_bound=max(2.0 * spacing, 1.5 * h)
+        )
         i = np.where(np.isfinite(dist), i, -1).reshape(nv, nu)
         out = Raster(i.astype(np.int64), ext, False)
     d._cache[key] = out
@@ -212,8 +224,9 @@ def _write_png(fig, path: Path) -> None:
         r0, r1 = max(rows[0] - pad, 0), min(rows[-1] + 1 + pad, rgb.shape[0])
         c0, c1 = max(cols[0] - pad, 0), min(cols[-1] + 1 + pad, rgb.shape[1])
         rgb = rgb[r0:r1, c0:c1]
-    Image.fromarray(np.ascontiguousarray(rgb)).save(path, format="PNG", compress_level=_PNG_LEVEL,
-                                                    dpi=(fig.dpi, fig.dpi))
+    Image.fromarray(np.ascontiguousarray(rgb)).save(
+        path, format="PNG", compress_level=_PNG_LEVEL, dpi=(fig.dpi, fig.dpi)
+    )
 
 
 def _save(fig, path: Path) -> None:
@@ -299,8 +312,15 @@ def _side_legend(ax, **kw) -> None:
     """A legend right of the axes (the bounding box of the PNG takes it in)."""
     if "handles" not in kw and not ax.get_legend_handles_labels()[0]:
         return
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8, frameon=False,
-              title_fontsize=8, **kw)
+    ax.legend(
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        borderaxespad=0.0,
+        fontsize=8,
+        frameon=False,
+        title_fontsize=8,
+        **kw,
+    )
 
 
 def _lighten(rgb, f: float = 0.55):
@@ -348,8 +368,16 @@ def _label_regions(mp: _Maps, text: Callable | None = None) -> list:
     texts, sizes, measured = [], [], {}
     for reg in d.regions:
         s = short_label(reg.id) if numbered else (text(reg) if text else reg.id)
-        t = ax.text(0.0, 0.0, s, ha="center", va="center", fontsize=fs, zorder=5,
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
+        t = ax.text(
+            0.0,
+            0.0,
+            s,
+            ha="center",
+            va="center",
+            fontsize=fs,
+            zorder=5,
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
+        )
         shape = re.sub(r"\d", "0", s)  # the font's digits share one advance: measure each shape once
         if shape not in measured:
             bb = t.get_window_extent(renderer)
@@ -358,8 +386,9 @@ def _label_regions(mp: _Maps, text: Callable | None = None) -> list:
         sizes.append(measured[shape])
     pref = [d.region_centroid(i) for i in range(n)]
     drawn = []
-    for t, p in zip(texts, place_labels(r.image(d.region_code, fill=-1), r.extent, sizes, preferred=pref),
-                    strict=True):
+    for t, p in zip(
+        texts, place_labels(r.image(d.region_code, fill=-1), r.extent, sizes, preferred=pref), strict=True
+    ):
         if p is None:
             t.remove()
             continue
@@ -367,8 +396,15 @@ def _label_regions(mp: _Maps, text: Callable | None = None) -> list:
         t.set_position(p.at)
         if p.leader:  # dark on a white halo: seen on light and dark maps alike
             halo = [patheffects.withStroke(linewidth=1.8, foreground="white")]
-            ax.plot([p.anchor[0], p.at[0]], [p.anchor[1], p.at[1]], "-", color="0.1", lw=0.6, zorder=4,
-                    path_effects=halo)
+            ax.plot(
+                [p.anchor[0], p.at[0]],
+                [p.anchor[1], p.at[1]],
+                "-",
+                color="0.1",
+                lw=0.6,
+                zorder=4,
+                path_effects=halo,
+            )
             ax.plot([p.anchor[0]], [p.anchor[1]], "o", color="0.1", ms=1.8, zorder=4, path_effects=halo)
     return drawn
 
@@ -408,14 +444,22 @@ def _plot_regions(mp: _Maps, path: Path) -> None:
     how = _draw_boundaries(ax, d, r)
     sites = _sites(d.segmentation().get("sites"))
     if sites is not None and len(sites) <= 3000:
-        ax.scatter([s[0] for s in sites], [s[1] for s in sites], s=3, c="black", linewidths=0,
-                   label="Voronoi sites")
+        ax.scatter(
+            [s[0] for s in sites], [s[1] for s in sites], s=3, c="black", linewidths=0, label="Voronoi sites"
+        )
     _label_regions(mp)
     _kind_legend(ax, d, fractions=False)
     if how == "pixels":
-        ax.annotate("boundaries from the per-point regions (no outlines in the manifest)", (0.0, 0.0),
-                    xycoords="axes fraction", xytext=(0.0, -38.0), textcoords="offset points", va="top",
-                    fontsize=7, color="0.35")  # below the axis label, whatever the box's height
+        ax.annotate(
+            "boundaries from the per-point regions (no outlines in the manifest)",
+            (0.0, 0.0),
+            xycoords="axes fraction",
+            xytext=(0.0, -38.0),
+            textcoords="offset points",
+            va="top",
+            fontsize=7,
+            color="0.35",
+        )  # below the axis label, whatever the box's height
     mp.save(path)
 
 
@@ -465,8 +509,13 @@ def _plot_clusters(mp: _Maps, path: Path) -> None:
     img = np.full(r.index.shape, -1, dtype=np.int64)
     img[r.index >= 0] = lab
     # shades of the kind's colour, neighbours told apart by white lines
-    pal = np.array([_rgba8(_lighten(d.colours[KINDS[k]], (0.15, 0.4, 0.6, 0.28, 0.5)[i % 5])) if k >= 0
-                    else _BLANK for i, k in enumerate(ck)], np.uint8).reshape(-1, 4)
+    pal = np.array(
+        [
+            _rgba8(_lighten(d.colours[KINDS[k]], (0.15, 0.4, 0.6, 0.28, 0.5)[i % 5])) if k >= 0 else _BLANK
+            for i, k in enumerate(ck)
+        ],
+        np.uint8,
+    ).reshape(-1, 4)
     lut = np.vstack([pal, np.array([_BLANK], np.uint8)])
     mp.show(lut[np.where(img >= 0, img, len(pal))])
     ax.add_collection(LineCollection(label_segments(img, r.extent), colors="white", linewidths=0.6))
@@ -474,8 +523,16 @@ def _plot_clusters(mp: _Maps, path: Path) -> None:
     for k, name in enumerate(KINDS):
         m = ck == k
         if m.any():
-            ax.scatter(cuv[m, 0], cuv[m, 1], s=size, c=[d.colours[name]], edgecolors="black", linewidths=0.7,
-                       label=f"{name} ({int(m.sum())})", zorder=3)
+            ax.scatter(
+                cuv[m, 0],
+                cuv[m, 1],
+                s=size,
+                c=[d.colours[name]],
+                edgecolors="black",
+                linewidths=0.7,
+                label=f"{name} ({int(m.sum())})",
+                zorder=3,
+            )
     _side_legend(ax, title=what)
     mp.save(path)
 
@@ -528,11 +585,26 @@ def _segmented_bar(ax, d: PlotData, x: float, key: str, scale: float, total: flo
     heights = np.array([h for h, _ in stack])
     bottom = float(heights.sum())
     if len(stack):
-        ax.bar(np.full(len(stack), x), heights, bottom=np.cumsum(heights) - heights,
-               color=[c for _, c in stack], edgecolor="white", linewidth=0.4, width=0.6)
+        ax.bar(
+            np.full(len(stack), x),
+            heights,
+            bottom=np.cumsum(heights) - heights,
+            color=[c for _, c in stack],
+            edgecolor="white",
+            linewidth=0.4,
+            width=0.6,
+        )
     if total > bottom * (1 + 1e-9):
-        ax.bar(x, total - bottom, bottom=bottom, color="white", edgecolor="black", hatch="///",
-               linewidth=0.5, width=0.6)
+        ax.bar(
+            x,
+            total - bottom,
+            bottom=bottom,
+            color="white",
+            edgecolor="black",
+            hatch="///",
+            linewidth=0.5,
+            width=0.6,
+        )
 
 
 def _plot_comparison(d: PlotData, path: Path) -> bool:
@@ -546,8 +618,10 @@ def _plot_comparison(d: PlotData, path: Path) -> bool:
     fig = _new_figure(max(7.6, 2.4 + 2.2 * (nb + 1)), 4.4)
     axes = fig.subplots(1, 2)
     greys = ("0.55", "0.7", "0.82", "0.9")
-    for ax, key, unit, scale, label in ((axes[0], "length_mm", "m", 1e-3, "tool path length"),
-                                        (axes[1], "time_s", "min", 1 / 60, "finishing time")):
+    for ax, key, unit, scale, label in (
+        (axes[0], "length_mm", "m", 1e-3, "tool path length"),
+        (axes[1], "time_s", "min", 1 / 60, "finishing time"),
+    ):
         seg = float(s.get(key) or 0.0) * scale
         top = seg
         for k, (_, b) in enumerate(ways):
@@ -557,8 +631,16 @@ def _plot_comparison(d: PlotData, path: Path) -> bool:
             red = 1.0 - seg / val if val > 0 else None
             worse = red is not None and red < 0
             note = "" if red is None else f"\nsegmented {-red:+.0%}"
-            ax.text(k, val, f"{val:.3g}{note}", ha="center", va="bottom", fontsize=7.5,
-                    color="#D55E00" if worse else "black", fontweight="bold" if worse else "normal")
+            ax.text(
+                k,
+                val,
+                f"{val:.3g}{note}",
+                ha="center",
+                va="bottom",
+                fontsize=7.5,
+                color="#D55E00" if worse else "black",
+                fontweight="bold" if worse else "normal",
+            )
         _segmented_bar(ax, d, nb, key, scale, seg)
         ax.text(nb, seg, f"{seg:.3g}", ha="center", va="bottom", fontsize=7.5)
         ax.set_xticks(range(nb + 1))
@@ -569,8 +651,9 @@ def _plot_comparison(d: PlotData, path: Path) -> bool:
     handles = [Patch(facecolor=d.colours[k], label=k) for k in KINDS]
     handles.append(Patch(facecolor="white", edgecolor="black", hatch="///", label="transfers, tool changes"))
     fig.subplots_adjust(bottom=0.24, wspace=0.3)
-    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncols=4, fontsize=8,
-               frameon=False)
+    fig.legend(
+        handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncols=4, fontsize=8, frameon=False
+    )
     what = "the baselines" if c.get("baselines") else "the whole surface with one tool"
     fig.suptitle(f"Segmented (per region, its own tool) vs {what}", fontsize=10)
     _save(fig, path)
@@ -586,13 +669,14 @@ def _power_label(x: float, _pos=None) -> str:
         return "0"
     e = int(round(math.log10(abs(x))))
     sign = "−" if x < 0 else ""
-    if abs(abs(x) - 10.0 ** e) > 1e-9 * abs(x):
+    if abs(abs(x) - 10.0**e) > 1e-9 * abs(x):
         return sign + f"{abs(x):.2g}"
     return sign + "10" + str(e).translate(_SUPERSCRIPT)
 
 
-def _plot_signed(mp: _Maps, values, path: Path, title: str, unit: str, linthresh: float | None,
-                 *, boundaries: bool = True) -> bool:
+def _plot_signed(
+    mp: _Maps, values, path: Path, title: str, unit: str, linthresh: float | None, *, boundaries: bool = True
+) -> bool:
     from matplotlib import colormaps
     from matplotlib.colors import Normalize, SymLogNorm
     from matplotlib.ticker import FuncFormatter
@@ -656,12 +740,30 @@ def write_plots(d: PlotData, folder: Path, *, residual: Callable[[Path], object]
     add("tools.png", _plot_tools(mp, folder / "tools.png"))
     add("comparison.png", _plot_comparison(d, folder / "comparison.png"))
     col = d.columns
-    add("K_map.png", _plot_signed(mp, col["K"], folder / "K_map.png", "Gaussian curvature K", "K (1/mm²)",
-                                  None if pk is None else pk * pk))
+    add(
+        "K_map.png",
+        _plot_signed(
+            mp,
+            col["K"],
+            folder / "K_map.png",
+            "Gaussian curvature K",
+            "K (1/mm²)",
+            None if pk is None else pk * pk,
+        ),
+    )
     add("H_map.png", _plot_signed(mp, col["H"], folder / "H_map.png", "Mean curvature H", "H (1/mm)", pk))
     if "z_fit" in col:
         dev = (np.asarray(col["z"], float) - np.asarray(col["z_fit"], float)) * 1e3
-        add("deviation.png", _plot_signed(mp, dev, folder / "deviation.png",
-                                          "Deviation of the points from the fit", "z − z_fit (µm)", None,
-                                          boundaries=False))
+        add(
+            "deviation.png",
+            _plot_signed(
+                mp,
+                dev,
+                folder / "deviation.png",
+                "Deviation of the points from the fit",
+                "z − z_fit (µm)",
+                None,
+                boundaries=False,
+            ),
+        )
     return made

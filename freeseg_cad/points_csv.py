@@ -19,7 +19,7 @@ __all__ = ["COLUMNS", "REQUIRED_COLUMNS", "points_table", "write_points_csv", "r
 
 #: The columns written, in order.
 COLUMNS = ("x", "y", "z", "u", "v", "K", "H", "kind", "region", "k1", "k2", "z_fit")
-#: Columns a reader needs (DESIGN.md; ``k1``, ``k2``, ``z_fit`` are used if there).
+#: Columns a reader needs (docs/format.md; ``k1``, ``k2``, ``z_fit`` are used if there).
 REQUIRED_COLUMNS = ("x", "y", "z", "u", "v", "K", "H", "kind", "region")
 _NUMERIC = ("x", "y", "z", "u", "v", "K", "H", "k1", "k2", "z_fit")
 _TEXT = ("kind", "region")
@@ -33,8 +33,8 @@ def points_table(res):
     p = res.cloud.points
     c = res.curvature
     seg = res.segmentation
-    # text columns as dictionary arrays: no Python string per row (an object array of 1e6 names
-    # took 0.3 s under the GIL, beside the STEP translation)
+    # text columns as dictionary arrays: no Python string per row (an object array of names holds
+    # the GIL, beside the STEP translation; docs/benchmarks.md)
     kind = pa.DictionaryArray.from_arrays(pa.array(np.asarray(res.kinds, np.int32)), pa.array(KINDS))
     if seg is not None:
         region = pa.DictionaryArray.from_arrays(
@@ -92,7 +92,7 @@ def _read_table(path: Path, columns: Sequence[str] | None = None):
     """points.csv -> (numeric columns, text columns as ``[(dictionary, indices), ...]`` per chunk).
 
     The text columns are read dictionary-encoded: a few distinct strings and an int32 index per
-    row (``to_pylist`` of 1e6 strings took ~0.4 s per column).
+    row (not a Python string per row: ``to_pylist`` of the strings is slow, docs/benchmarks.md).
     """
     import csv
 

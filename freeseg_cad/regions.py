@@ -788,7 +788,10 @@ def segmentation_notices(seg: Segmentation) -> list:
                 f"{len(small)} of the {len(seg.regions)} regions are each under "
                 f"{SMALL_REGION_SHARE:.0%} of the part: the kinds change at a scale near the measuring "
                 "noise or the sampling (often noisy or sparse data); each region costs a program, links "
-                "and retracts: check the fit's warnings, or use --boundary refined",
+                "and retracts: check the fit's warnings, measure the part more densely or with less "
+                "noise, or fix a heavier --smoothing (one weight everywhere, no local adaptation: sharp "
+                "features flatten too); with --boundary paper, use --boundary refined (the default) or "
+                "fewer --clusters N",
             )
         )
     return out

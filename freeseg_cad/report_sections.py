@@ -6,12 +6,12 @@ and returns its HTML, or ``""`` when the manifest has nothing for it. The page's
 then the job (machine, datum, order), the data (input, fit, kinds), the regions and their
 finishing, the comparison with the baselines, the verification figures, the plots, the run time.
 
-Manifest keys read beyond DESIGN.md's, all optional: ``warnings``, ``verification``
-(``passed``, ``max_gouge_mm``, ``scallop_p99_mm``, ``uncut_fraction``, ``min_rapid_clearance_mm``,
-``cell_mm``, ``failures``, ``regions.<id>``, ``whole``), ``machining`` (``machine``, ``library``,
-``material``, ``work_offset``, ``work_zero``, ``program_zero_mm``, ``safe_z_mm``, ``order``,
-``total_time_s``, ``tool_changes``, ``tolerance_mm``), per region ``area_xy_mm2``,
-``boundary_dxf``, ``cam.tool_number``, ``cam.plunge_feed_mm_min``, ``cam.tolerance_mm``,
+Manifest keys (docs/format.md) the sections use where present and do without otherwise:
+``warnings``, ``verification`` (``passed``, ``max_gouge_mm``, ``scallop_p99_mm``, ``uncut_fraction``,
+``min_rapid_clearance_mm``, ``cell_mm``, ``failures``, ``regions.<id>``, ``whole``), ``machining``
+(``machine``, ``library``, ``material``, ``work_offset``, ``work_zero``, ``program_zero_mm``,
+``safe_z_mm``, ``order``, ``total_time_s``, ``tool_changes``, ``tolerance_mm``), per region
+``area_xy_mm2``, ``boundary_dxf``, ``cam.tool_number``, ``cam.plunge_feed_mm_min``, ``cam.tolerance_mm``,
 ``cam.stock_to_leave_mm``, ``cam.min_flute_length_mm``, ``cam.rest_*``, and ``comparison.baselines``
 / ``comparison.time_reduction_vs`` / ``comparison.note``.
 """

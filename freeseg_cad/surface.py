@@ -144,11 +144,16 @@ class BSplineSurface:
         tmp = path.with_name(f".{path.name}.tmp")
         try:
             with open(tmp, "wb") as f:
-                np.savez(f, format=np.array(SURFACE_FORMAT), version=np.array(SURFACE_VERSION),
-                         knots_u=np.asarray(self.knots_u, np.float64),
-                         knots_v=np.asarray(self.knots_v, np.float64),
-                         degree_u=np.array(self.degree_u), degree_v=np.array(self.degree_v),
-                         poles=np.asarray(self.poles, np.float64))
+                np.savez(
+                    f,
+                    format=np.array(SURFACE_FORMAT),
+                    version=np.array(SURFACE_VERSION),
+                    knots_u=np.asarray(self.knots_u, np.float64),
+                    knots_v=np.asarray(self.knots_v, np.float64),
+                    degree_u=np.array(self.degree_u),
+                    degree_v=np.array(self.degree_v),
+                    poles=np.asarray(self.poles, np.float64),
+                )
             tmp.replace(path)
         except BaseException:
             tmp.unlink(missing_ok=True)
@@ -183,8 +188,13 @@ class BSplineSurface:
         if missing:
             raise InputError(f"{path}: the surface file lacks {', '.join(missing)}")
         try:
-            return cls(np.asarray(data["knots_u"], float), np.asarray(data["knots_v"], float),
-                       int(data["degree_u"]), int(data["degree_v"]), np.asarray(data["poles"], float))
+            return cls(
+                np.asarray(data["knots_u"], float),
+                np.asarray(data["knots_v"], float),
+                int(data["degree_u"]),
+                int(data["degree_v"]),
+                np.asarray(data["poles"], float),
+            )
         except ValueError as exc:
             raise InputError(f"{path}: inconsistent surface: {exc}") from exc
 

@@ -3,8 +3,9 @@
 Each workpiece is a height field ``z = f(x, y)`` over ``[0, size] x [0, size]`` (mm), a sum of
 terms ``P(x, y) * exp(q(x, y))`` with polynomials ``P`` and quadratic ``q``, differentiated
 exactly. Their K and H are the truth of the tests (``tests/test_curvature.py``) and of
-``check_outdir.py classify``. Shapes are defined for a 100 mm part and scaled uniformly: a part
-of size S has the same shape, with curvatures times ``100 / S``.
+``freeseg check --truth`` (the file ``freeseg workpiece --truth`` writes). Shapes are defined for a
+100 mm part and scaled uniformly: a part of size S has the same shape, with curvatures times
+``100 / S``.
 
 Workpieces
 ----------
@@ -78,6 +79,7 @@ class Term:
 
     def derivatives(self, x: np.ndarray, y: np.ndarray) -> dict:
         """f, fx, fy, fxx, fxy, fyy at (x, y)."""
+
         def ev(c, dx=0, dy=0):
             if dx:
                 c = npoly.polyder(c, dx, axis=0)
@@ -356,8 +358,8 @@ def _rect_surface(wp, x0, x1, y0, y1, panel_mm: float) -> float:
     ys, wy = _gauss_nodes(y0, y1, max(1, int(np.ceil((y1 - y0) / panel_mm))))
     total = 0.0
     for i in range(0, xs.size, 256):  # strips of x keep the temporaries small
-        X, Y = np.meshgrid(xs[i:i + 256], ys, indexing="ij")
-        total += float(wx[i:i + 256] @ _area_density(wp, X, Y) @ wy)
+        X, Y = np.meshgrid(xs[i : i + 256], ys, indexing="ij")
+        total += float(wx[i : i + 256] @ _area_density(wp, X, Y) @ wy)
     return total
 
 
@@ -418,8 +420,9 @@ def _pattern_spacing(pattern: str, s: float, pitch_mm: float | None, along_mm: f
 
 def _check_count(n: float, what: str) -> None:
     if n > MAX_POINTS:
-        raise InputError(f"{what} would make about {int(n)} points: at most {MAX_POINTS:.0e}; "
-                         "give a coarser spacing")
+        raise InputError(
+            f"{what} would make about {int(n)} points: at most {MAX_POINTS:.0e}; give a coarser spacing"
+        )
 
 
 def _rings_xy(s: float, spacing: float, along: float):

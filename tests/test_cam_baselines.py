@@ -86,3 +86,35 @@ def test_adaptive_offsets_follow_the_tightest_cell_of_each_strip():
     away = ((offs[1:] < 4 - 2 * half) | (offs[:-1] > 6 + 2 * half))[:-1]  # the last gap is what remains
     assert gaps[:-1][away].min() >= 1.0 - 2 * an.py - 1e-9
     assert 10 <= (gaps < 0.5).sum() <= 13  # ~2 mm / 0.2 mm, the band's edges blurred by a cell
+
+
+def test_a_faster_baseline_is_named_with_its_true_saving():
+    """The warning says how much less time the baseline takes than the plan recommended (not the
+    plan's excess over it), and says nothing where the recommended plan is the fastest."""
+    from freeseg_cad.cam.planner import _faster_notices
+    from freeseg_cad.cam.results import Baseline, Comparison, ProgramSummary
+
+    def summary(t, order=("R01",)):
+        return ProgramSummary(t, t, t, t, t, 0.0, 0.0, 1, order)
+
+    def comparison(seg_s, by_region=None):
+        return Comparison(
+            "BM2",
+            2.0,
+            summary(2531.6, ("whole",)),
+            summary(seg_s),
+            (
+                Baseline("single_raster", "BM2", 2.0, summary(2531.6, ("whole",))),
+                Baseline("constant_scallop", "BM2", 2.0, summary(1700.1)),
+                Baseline("big_tool_plus_rest", "BM12", 12.0, summary(884.7), rest_tool="BM2"),
+            ),
+            segmented_by_region=by_region,
+        )
+
+    (n,) = _faster_notices(comparison(1044.9))
+    assert n.code == "baseline_faster" and "big_tool_plus_rest baseline (BM12 + BM2)" in n.message
+    assert "15.3% less than the region programs" in n.message  # 1 - 884.7 / 1044.9
+    assert _faster_notices(comparison(800.0)) == []
+    # the single raster recommended (the region programs lost to it): measured against it
+    names = [m.message.split()[1] for m in _faster_notices(comparison(2531.6, summary(2600.0)))]
+    assert names == ["constant_scallop", "big_tool_plus_rest"]

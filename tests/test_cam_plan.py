@@ -54,7 +54,8 @@ def test_gcode_texts_name_every_program_and_write_gcode_writes_them(small, tmp_p
     paths = plan.write_gcode(tmp_path)
     assert [p.name for p in paths] == [f"{r.id}.nc" for r in plan.regions] + ["whole.nc"]
     assert paths[0].read_text() == texts["R01.nc"]
-    order = plan.machining.order
+    order = plan.region_order  # machining.order, or the region programs' where the single raster wins
+    assert sorted(order) == sorted(r.id for r in plan.regions)
     assert f"program {order.index('R01') + 1} of {len(order)}" in texts["R01.nc"]
 
 

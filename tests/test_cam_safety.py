@@ -47,7 +47,7 @@ def test_every_program_starts_with_the_safe_start_block_and_rises_before_it_move
         assert moves[first_down][1][:2] == moves[first_down - 1][1][:2]
         assert moves[first_down][0] == "G0"  # a rapid down to the approach height, then fed
         assert moves[-1][1][2] == pytest.approx(safe, abs=1e-9)
-        assert "(datum: work offset G54, program zero  cloud  at cloud X0.0000 Y0.0000 Z0.0000 mm" in text
+        assert "(datum: work offset G54, program zero [cloud] at cloud X0.0000 Y0.0000 Z0.0000 mm" in text
 
 
 def test_the_safe_height_clears_the_whole_part_and_its_stock(small):
@@ -120,7 +120,7 @@ def test_work_zero_moves_the_program_coordinates_and_is_stated(small):
         pb = np.array([p for _, p in gcode_moves(b[name])], float)
         ok = np.isfinite(pa).all(axis=1)
         assert np.allclose(pb[ok], pa[ok] - zero, atol=1.5e-4), name
-        assert f"program zero  top-centre  at cloud X{zero[0]:.4f} Y{zero[1]:.4f} Z{zero[2]:.4f}" in b[name]
+        assert f"program zero [top-centre] at cloud X{zero[0]:.4f} Y{zero[1]:.4f} Z{zero[2]:.4f}" in b[name]
     # lengths and times do not depend on the datum
     for name in ("R01.nc", "whole.nc"):
         k = load_machine("default")

@@ -105,8 +105,9 @@ def test_clipped_faces_are_valid_and_tile_the_outline(part):
     name, surface, outline = part
     c = clip_partition(voronoi_partition(surface.domain), outline)
     p = c.partition
-    tf = build_trimmed_faces(surface, p.vertices, p.edges, p.loops, check="full",
-                             parent_loops=c.boundary_loops)
+    tf = build_trimmed_faces(
+        surface, p.vertices, p.edges, p.loops, check="full", parent_loops=c.boundary_loops
+    )
     rings = [outline.outer, *outline.holes]
     rep = tiling_report(tf.shapes, tf.parent_shape, rings=rings)
     assert rep.ok, rep
@@ -116,8 +117,9 @@ def test_clipped_faces_are_valid_and_tile_the_outline(part):
     assert BRepCheck_Analyzer(tf.parent_shape).IsValid()
     # Green's theorem areas: the regions sum to the surface over the outline (one region of it)
     areas, _ = partition_areas(surface, p)
-    whole = Partition(p.domain, p.vertices, p.edges, np.where(p.edge_regions >= 0, 0, -1),
-                      (c.boundary_loops,))
+    whole = Partition(
+        p.domain, p.vertices, p.edges, np.where(p.edge_regions >= 0, 0, -1), (c.boundary_loops,)
+    )
     keep = whole.edge_regions[:, 0] != whole.edge_regions[:, 1]
     over_outline, _ = partition_areas(surface, whole)
     assert areas.sum() == pytest.approx(over_outline[0], rel=1e-9)
@@ -129,8 +131,18 @@ def test_clipped_faces_are_valid_and_tile_the_outline(part):
     exact = exact_surface_area_mm2(workpiece("paper"), workpiece_outline("paper", name))
     assert areas.sum() == pytest.approx(exact, rel=0.01)
     # without the outline the parent (the domain's rectangle) is far off for these parts
-    assert abs(face_area(build_trimmed_faces(surface, p.vertices[:0], p.edges[:0], [], check=False,
-                                             areas=False).parent_shape) / exact - 1) > 0.04
+    assert (
+        abs(
+            face_area(
+                build_trimmed_faces(
+                    surface, p.vertices[:0], p.edges[:0], [], check=False, areas=False
+                ).parent_shape
+            )
+            / exact
+            - 1
+        )
+        > 0.04
+    )
 
 
 def test_a_region_cut_in_two_is_split():

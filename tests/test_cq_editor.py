@@ -113,13 +113,15 @@ def _tree_items(tree, ctx) -> list[dict]:
     for i in range(tree.CQ.childCount()):
         child = tree.CQ.child(i)
         aspect = child.ais.Attributes().ShadingAspect()
-        items.append({
-            "name": child.properties["Name"],
-            "srgb": list(aspect.Color().Values(Quantity_TOC_sRGB)),
-            "transparency": aspect.Transparency(),
-            "ais": type(child.ais).__name__,
-            "displayed": bool(ctx.IsDisplayed(child.ais)),
-        })
+        items.append(
+            {
+                "name": child.properties["Name"],
+                "srgb": list(aspect.Color().Values(Quantity_TOC_sRGB)),
+                "transparency": aspect.Transparency(),
+                "ais": type(child.ais).__name__,
+                "displayed": bool(ctx.IsDisplayed(child.ais)),
+            }
+        )
     return items
 
 
@@ -152,18 +154,22 @@ def _drive(jobs: list[tuple[str, int]], mode: str) -> list[dict]:
             app.processEvents()
             seconds = time.perf_counter() - t0
             keeper = next((f for f in sys.meta_path if getattr(f, "_freeseg_cad_module_keeper", None)), None)
-            out.append({
-                "script": Path(path).name,
-                "render": k + 1,
-                "mode": mode,
-                "seconds": seconds,
-                "deviation": ctx.DeviationCoefficient(),
-                "tracebacks": list(tracebacks),
-                "objects": {name: {"type": type(v.shape).__name__, "options": _jsonable(v.options)}
-                            for name, v in (rendered[-1] if rendered else {}).items()},
-                "tree": _tree_items(tree, ctx),
-                "keeper_served": None if keeper is None else keeper.served,
-            })
+            out.append(
+                {
+                    "script": Path(path).name,
+                    "render": k + 1,
+                    "mode": mode,
+                    "seconds": seconds,
+                    "deviation": ctx.DeviationCoefficient(),
+                    "tracebacks": list(tracebacks),
+                    "objects": {
+                        name: {"type": type(v.shape).__name__, "options": _jsonable(v.options)}
+                        for name, v in (rendered[-1] if rendered else {}).items()
+                    },
+                    "tree": _tree_items(tree, ctx),
+                    "keeper_served": None if keeper is None else keeper.served,
+                }
+            )
             print(MARKER + json.dumps(out[-1]), flush=True)  # as it goes: a later hang keeps it
     del keep_alive
     return out
@@ -198,8 +204,12 @@ def _start_xvfb():
     """An Xvfb server on a free display (``-displayfd``): (process, ":N"), or None without Xvfb."""
     if os.environ.get("FREESEG_EDITOR_MODE", "window") != "window" or shutil.which("Xvfb") is None:
         return None
-    proc = subprocess.Popen(["Xvfb", "-displayfd", "1", "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        ["Xvfb", "-displayfd", "1", "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     number = proc.stdout.readline().strip()
     if not number.isdigit():
         proc.kill()
@@ -216,11 +226,18 @@ def session_env(tmp_path_factory):
     (home / "run").mkdir(mode=0o700)
     xvfb = _start_xvfb()
     with pytest.MonkeyPatch.context() as mp:
-        for key, value in {"HOME": home, "XDG_CONFIG_HOME": home / ".config",
-                           "XDG_CACHE_HOME": home / ".cache", "XDG_DATA_HOME": home / ".local" / "share",
-                           "XDG_RUNTIME_DIR": home / "run", "TMPDIR": tmp_path_factory.mktemp("tmp"),
-                           "QT_QPA_PLATFORM": "xcb" if xvfb else "offscreen", "OMP_NUM_THREADS": 1,
-                           "OPENBLAS_NUM_THREADS": 1, "PYDEVD_DISABLE_FILE_VALIDATION": 1}.items():
+        for key, value in {
+            "HOME": home,
+            "XDG_CONFIG_HOME": home / ".config",
+            "XDG_CACHE_HOME": home / ".cache",
+            "XDG_DATA_HOME": home / ".local" / "share",
+            "XDG_RUNTIME_DIR": home / "run",
+            "TMPDIR": tmp_path_factory.mktemp("tmp"),
+            "QT_QPA_PLATFORM": "xcb" if xvfb else "offscreen",
+            "OMP_NUM_THREADS": 1,
+            "OPENBLAS_NUM_THREADS": 1,
+            "PYDEVD_DISABLE_FILE_VALIDATION": 1,
+        }.items():
             mp.setenv(key, str(value))
         mp.delenv("WAYLAND_DISPLAY", raising=False)
         if xvfb:
@@ -271,15 +288,16 @@ def _session(env, jobs, *, startup_s: float = 180.0) -> tuple[list[dict], str | 
             break
         seen.append(ln)
         if ln.startswith(START):
-            current, deadline = ln[len(START):].strip(), time.monotonic() + 2 * DISPLAY_BUDGET_S
+            current, deadline = ln[len(START) :].strip(), time.monotonic() + 2 * DISPLAY_BUDGET_S
         elif ln.startswith(MARKER):
-            out.append(json.loads(ln[len(MARKER):]))
+            out.append(json.loads(ln[len(MARKER) :]))
             current = None
         ended = ended or ln.strip() == END
     p.wait()
     err.seek(0)
     assert p.returncode == 0 and ended, (
-        f"driver failed ({p.returncode}):\n{''.join(seen)[-3000:]}\n{err.read()[-5000:]}")
+        f"driver failed ({p.returncode}):\n{''.join(seen)[-3000:]}\n{err.read()[-5000:]}"
+    )
     return out, None
 
 
@@ -350,8 +368,9 @@ def test_example_renders(renders, script):
 
 
 def test_example_names(renders):
-    seg, par, exp = (_render(renders, s) for s in ("segment_sample.py", "parametric_workpiece.py",
-                                                   "export_regions.py"))
+    seg, par, exp = (
+        _render(renders, s) for s in ("segment_sample.py", "parametric_workpiece.py", "export_regions.py")
+    )
     ids = [n for n in seg["objects"] if n != "cloud"]
     assert ids == [f"R{i:02d}" for i in range(1, len(ids) + 1)] and list(seg["objects"])[-1] == "cloud"
     assert list(par["objects"])[-2:] == ["cloud", "workpiece"]

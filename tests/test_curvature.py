@@ -13,11 +13,15 @@ from freeseg_cad.workpieces import WORKPIECES, workpiece
 def _graph(fx, fy, fxx, fxy, fyy):
     n = np.size(fx)
     one, zero = np.ones(n), np.zeros(n)
-    return curvature_from_derivatives({
-        "Su": np.column_stack([one, zero, fx]), "Sv": np.column_stack([zero, one, fy]),
-        "Suu": np.column_stack([zero, zero, fxx]), "Suv": np.column_stack([zero, zero, fxy]),
-        "Svv": np.column_stack([zero, zero, fyy]),
-    })
+    return curvature_from_derivatives(
+        {
+            "Su": np.column_stack([one, zero, fx]),
+            "Sv": np.column_stack([zero, one, fy]),
+            "Suu": np.column_stack([zero, zero, fxx]),
+            "Suv": np.column_stack([zero, zero, fxy]),
+            "Svv": np.column_stack([zero, zero, fyy]),
+        }
+    )
 
 
 @pytest.mark.parametrize("r", [2.0, 15.0, 300.0])
@@ -65,7 +69,9 @@ def test_hyperbolic_paraboloid_is_saddle():
 
 
 def test_planar_points_are_convex():
-    c = Curvature(np.array([1e-9, -1e-9]), np.array([1e-5, -1e-5]), np.array([2e-5, 1e-5]), np.array([0.0, -3e-5]))
+    c = Curvature(
+        np.array([1e-9, -1e-9]), np.array([1e-5, -1e-5]), np.array([2e-5, 1e-5]), np.array([0.0, -3e-5])
+    )
     assert (classify(c, planar_k=1e-3) == KIND_CODES["convex"]).all()
 
 

@@ -16,8 +16,8 @@ NOISE = 0.0035
 
 
 def _checker_metrics(wp, pts, fit):
-    """The figures of check_outdir.py `classify`: kind agreement overall (1 mm slack) and beyond 2 mm of a
-    change of exact kind (pure signs, near-planar may be convex), H relative RMS error."""
+    """The figures of `freeseg check --truth` (`classify`): kind agreement overall (1 mm slack) and
+    beyond 2 mm of a change of exact kind (pure signs, near-planar may be convex), H relative RMS error."""
     c = surface_curvature(fit.surface, pts[:, 0], pts[:, 1])
     t = wp.curvature(pts[:, 0], pts[:, 1])
     got = classify(c, planar_k=planar_curvature(wp.size_mm * np.sqrt(2)))
@@ -103,10 +103,19 @@ def test_residuals_are_at_the_noise_level(cloud_of, scattered):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name,scattered", [
-    ("paper", False), ("saddle", False), ("peaks", False), ("bumps", False),
-    ("paper", True), ("saddle", True), ("peaks", True), ("bumps", True),
-])
+@pytest.mark.parametrize(
+    "name,scattered",
+    [
+        ("paper", False),
+        ("saddle", False),
+        ("peaks", False),
+        ("bumps", False),
+        ("paper", True),
+        ("saddle", True),
+        ("peaks", True),
+        ("bumps", True),
+    ],
+)
 def test_accuracy_against_exact_workpieces(cloud_of, name, scattered):
     wp = workpiece(name)
     pts = cloud_of(name, 100, 1.0, NOISE, 1, scattered)

@@ -20,8 +20,9 @@ NOISE = 0.0035
 
 @functools.cache
 def _cloud(name, pattern, outline, seed, n_points=None):
-    return sample_points(workpiece(name), pattern=pattern, outline=outline, noise_mm=NOISE, seed=seed,
-                         n_points=n_points)
+    return sample_points(
+        workpiece(name), pattern=pattern, outline=outline, noise_mm=NOISE, seed=seed, n_points=n_points
+    )
 
 
 def _assert_targets(name, pts):
@@ -45,11 +46,20 @@ def test_a_bumpy_part_sampled_at_12k_scattered_points():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper", "peaks", "bumps"])
-@pytest.mark.parametrize("pattern,outline,n_points", [
-    ("rings", "disc", None), ("lines", "square", None), ("lines", "disc", None),
-    ("scattered", "square", 12_000), ("scattered", "disc", 12_000), ("scattered", "holes", 30_000),
-    ("grid", "disc", None), ("grid", "L", None), ("grid", "holes", None),
-])
+@pytest.mark.parametrize(
+    "pattern,outline,n_points",
+    [
+        ("rings", "disc", None),
+        ("lines", "square", None),
+        ("lines", "disc", None),
+        ("scattered", "square", 12_000),
+        ("scattered", "disc", 12_000),
+        ("scattered", "holes", 30_000),
+        ("grid", "disc", None),
+        ("grid", "L", None),
+        ("grid", "holes", None),
+    ],
+)
 def test_kinds_on_every_pattern(name, pattern, outline, n_points):
     _assert_targets(name, _cloud(name, pattern, outline, 2, n_points))
 

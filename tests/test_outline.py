@@ -60,11 +60,14 @@ def test_scattered_areas_hold_across_seeds(outline):
     assert max(abs(e) for e in errs) < 0.01
 
 
-@pytest.mark.parametrize("kw", [
-    dict(size=100, pitch_mm=1.0, origin_mm=(0.0, 0.0, 0.0)),
-    dict(size=40, pitch_mm=0.4, origin_mm=(250.0, -40.0, 12.0)),
-    dict(size=100, pitch_mm=0.1, origin_mm=(-10.0, 3.5, 0.0)),
-])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(size=100, pitch_mm=1.0, origin_mm=(0.0, 0.0, 0.0)),
+        dict(size=40, pitch_mm=0.4, origin_mm=(250.0, -40.0, 12.0)),
+        dict(size=100, pitch_mm=0.1, origin_mm=(-10.0, 3.5, 0.0)),
+    ],
+)
 def test_a_square_grid_gives_exactly_its_rectangle(kw):
     pts = sample_points(workpiece("bumps", kw["size"]), pitch_mm=kw["pitch_mm"], origin_mm=kw["origin_mm"])
     got = find_outline(pts[:, :2])
@@ -138,13 +141,16 @@ def test_narrow_gaps_are_bridged_wide_ones_are_holes():
     assert Polygon(got.holes[0]).area == pytest.approx(np.pi * 36, rel=0.08)
 
 
-@pytest.mark.parametrize("bad,match", [
-    (np.zeros((2, 2)), "at least 3"),
-    (np.column_stack([np.arange(10.0), np.zeros(10)]), "at least 3 samples that span an area"),
-    (np.column_stack([np.arange(10.0), 2 * np.arange(10.0)]), "on a line"),
-    (np.array([[0.0, 0.0], [1.0, np.nan], [0.0, 1.0], [1.0, 1.0]]), "finite"),
-    (np.zeros(6), r"\(n, 2\)"),
-])
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        (np.zeros((2, 2)), "at least 3"),
+        (np.column_stack([np.arange(10.0), np.zeros(10)]), "at least 3 samples that span an area"),
+        (np.column_stack([np.arange(10.0), 2 * np.arange(10.0)]), "on a line"),
+        (np.array([[0.0, 0.0], [1.0, np.nan], [0.0, 1.0], [1.0, 1.0]]), "finite"),
+        (np.zeros(6), r"\(n, 2\)"),
+    ],
+)
 def test_bad_samples_are_input_errors(bad, match):
     with pytest.raises(InputError, match=match):
         find_outline(bad)

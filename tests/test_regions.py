@@ -198,8 +198,11 @@ def test_outdir_passes_the_project_checker(tmp_path):
 
     man = read_manifest(out)
     faces_of, figures = {}, {}
-    regions = [p for p in _check_regions(out, man, faces_of) if "attribute" not in p and "colour" not in p
-               and "STEP names" not in p]
+    regions = [
+        p
+        for p in _check_regions(out, man, faces_of)
+        if "attribute" not in p and "colour" not in p and "STEP names" not in p
+    ]
     assert regions == [] and _check_tiling(man, faces_of, figures) == []
     assert figures["free_edges"] > 0 and figures["free_edges_inside"] == 0 and figures["multiple_edges"] == 0
 

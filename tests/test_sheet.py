@@ -93,8 +93,17 @@ def test_cam_plan_columns_when_present(run, tmp_path):
     bare = json.loads(json.dumps(m))  # without the CAM plan's extras (the cam branch provides them)
     bare["machining"] = None
     for r in bare["regions"]:
-        for k in ("tool_number", "plunge_feed_mm_min", "tolerance_mm", "stock_to_leave_mm", "min_flute_length_mm",
-                  "min_stickout_mm", "rest_area_mm2", "rest_max_height_mm", "rest_ball_radius_mm"):
+        for k in (
+            "tool_number",
+            "plunge_feed_mm_min",
+            "tolerance_mm",
+            "stock_to_leave_mm",
+            "min_flute_length_mm",
+            "min_stickout_mm",
+            "rest_area_mm2",
+            "rest_max_height_mm",
+            "rest_ball_radius_mm",
+        ):
             r["cam"].pop(k, None)
     plain, _ = _sheet(bare, tmp_path, "plain.csv")
     assert not {"plunge_feed_mm_min", "verified", "work_offset", "material"} & set(plain)

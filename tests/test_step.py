@@ -348,12 +348,29 @@ def test_writer_statics_are_restored(tmp_path, faces):
 # region attributes
 # ------------------------------------------------------------------------------------------------
 def test_region_attributes_types_and_omissions():
-    cam = {"tool_type": "ball", "tool_diameter_mm": np.float64(6.0), "flutes": 2.0,
-           "tool_number": np.float64(7), "spindle_rpm": 12000.0, "rest_ball_radius_mm": None,
-           "baselines": [1, 2], "points": np.int64(5), "climb": True}
+    cam = {
+        "tool_type": "ball",
+        "tool_diameter_mm": np.float64(6.0),
+        "flutes": 2.0,
+        "tool_number": np.float64(7),
+        "spindle_rpm": 12000.0,
+        "rest_ball_radius_mm": None,
+        "baselines": [1, 2],
+        "points": np.int64(5),
+        "climb": True,
+    }
     a = region_attributes("R03", "saddle", cam)
-    assert list(a) == ["region_id", "kind", "tool_type", "tool_diameter_mm", "flutes", "tool_number",
-                       "spindle_rpm", "points", "climb"]
+    assert list(a) == [
+        "region_id",
+        "kind",
+        "tool_type",
+        "tool_diameter_mm",
+        "flutes",
+        "tool_number",
+        "spindle_rpm",
+        "points",
+        "climb",
+    ]
     assert a["flutes"] == 2 and type(a["flutes"]) is int and type(a["tool_number"]) is int
     assert type(a["tool_diameter_mm"]) is float and type(a["spindle_rpm"]) is float and a["climb"] == 1
     assert region_attributes("R01", "convex") == {"region_id": "R01", "kind": "convex"}
@@ -378,13 +395,24 @@ def test_integers_are_written_as_integers(tmp_path, faces):
 # ------------------------------------------------------------------------------------------------
 def _parts(faces, **cam):
     ids = [f"R{i + 1:02d}" for i in range(len(faces))]
-    return [AssemblyPart(n, f, KIND_COLOURS[k], region_attributes(n, k, {**CAM_PLAN, **cam}))
-            for n, f, k in zip(ids, faces, KINDS, strict=True)]
+    return [
+        AssemblyPart(n, f, KIND_COLOURS[k], region_attributes(n, k, {**CAM_PLAN, **cam}))
+        for n, f, k in zip(ids, faces, KINDS, strict=True)
+    ]
 
 
-CAM_PLAN = {"tool_type": "ball", "tool_diameter_mm": 4.0, "spindle_rpm": 15000.0, "feed_mm_min": 960.0,
-            "stepover_mm": 0.71, "scallop_height_mm": 0.05, "depth_of_cut_mm": 0.2, "tool_id": "D4",
-            "tool_number": 4.0, "flutes": 2.0}
+CAM_PLAN = {
+    "tool_type": "ball",
+    "tool_diameter_mm": 4.0,
+    "spindle_rpm": 15000.0,
+    "feed_mm_min": 960.0,
+    "stepover_mm": 0.71,
+    "scallop_height_mm": 0.05,
+    "depth_of_cut_mm": 0.2,
+    "tool_id": "D4",
+    "tool_number": 4.0,
+    "flutes": 2.0,
+}
 
 
 def _xcaf_tree(path: Path):
@@ -399,7 +427,7 @@ def _xcaf_tree(path: Path):
     from OCP.TDocStd import TDocStd_Document
     from OCP.XCAFDoc import XCAFDoc_ColorSurf, XCAFDoc_ColorTool, XCAFDoc_DocumentTool, XCAFDoc_ShapeTool
 
-    def name(lab):  # IsAttribute first: FindAttribute of a missing attribute crashed (DESIGN.md)
+    def name(lab):  # IsAttribute first: FindAttribute of a missing attribute crashed through OCP
         if not lab.IsAttribute(TDataStd_Name.GetID_s()):
             return None
         a = TDataStd_Name()
@@ -561,7 +589,7 @@ def test_assembly_written_twice_is_the_same_file(tmp_path, faces, surface):
 
     def data(p):
         text = p.read_text()
-        return text[text.index("\nDATA;"):]
+        return text[text.index("\nDATA;") :]
 
     for kw in ({}, {"solid": ("workpiece", solid, SOLID_COLOUR)}):
         a, b = tmp_path / "a.step", tmp_path / "b.step"
@@ -665,8 +693,10 @@ def test_boundaries_file_holds_one_named_curve_set_per_region(tmp_path, faces, s
     from OCP.TopTools import TopTools_HSequenceOfShape
 
     holed = _face_with_hole(surface)
-    parts = [AssemblyPart("R01", faces[0], KIND_COLOURS["convex"], {"region_id": "R01", "kind": "convex"}),
-             AssemblyPart("R02", holed, KIND_COLOURS["saddle"], {"region_id": "R02", "kind": "saddle"})]
+    parts = [
+        AssemblyPart("R01", faces[0], KIND_COLOURS["convex"], {"region_id": "R01", "kind": "convex"}),
+        AssemblyPart("R02", holed, KIND_COLOURS["saddle"], {"region_id": "R02", "kind": "saddle"}),
+    ]
     path = tmp_path / "boundaries.step"
     write_boundaries_step(path, parts)
     text = path.read_text()
@@ -719,7 +749,7 @@ def test_entity_index_with_and_without_opencascade_numbering():
 # ------------------------------------------------------------------------------------------------
 # a second reader: FreeCAD (Debian's freecad, OpenCascade 7.6)
 # ------------------------------------------------------------------------------------------------
-_FREECAD_SCRIPT = r'''
+_FREECAD_SCRIPT = r"""
 import json, os, FreeCAD
 # FreeCAD's default ("Enable STEP Compound merge") merges every STEP file into one object
 prefs = FreeCAD.ParamGet("User parameter:BaseApp/Preferences/Mod/Import/hSTEP")
@@ -745,7 +775,7 @@ for o in doc.Objects:
 with open(os.environ["FREESEG_OUT"], "w") as f:
     json.dump({"gui": bool(gui), "objects": out}, f)
 os._exit(0)
-'''
+"""
 
 
 def _freecad(path: Path, tmp: Path) -> dict:
@@ -756,8 +786,14 @@ def _freecad(path: Path, tmp: Path) -> dict:
 
     script, out = tmp / "fc_import.py", tmp / "fc_out.json"
     script.write_text(_FREECAD_SCRIPT)
-    env = {"HOME": str(tmp), "PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "QTWEBENGINE_DISABLE_SANDBOX": "1",
-           "FREESEG_STEP": str(path), "FREESEG_OUT": str(out)}
+    env = {
+        "HOME": str(tmp),
+        "PATH": "/usr/bin:/bin",
+        "LANG": "C.UTF-8",
+        "QTWEBENGINE_DISABLE_SANDBOX": "1",
+        "FREESEG_STEP": str(path),
+        "FREESEG_OUT": str(out),
+    }
     if shutil.which("freecad") and shutil.which("xvfb-run"):
         cmd = ["xvfb-run", "-a", "freecad", str(script)]
     elif shutil.which("freecadcmd"):

@@ -37,8 +37,14 @@ def test_derivatives_agree_with_geomlprop():
     d = s.derivatives(u, v, 2)
     for i in range(len(u)):
         pr = GeomLProp_SLProps(g, float(u[i]), float(v[i]), 2, 1e-9)
-        for name, f in [("S", pr.Value), ("Su", pr.D1U), ("Sv", pr.D1V), ("Suu", pr.D2U), ("Svv", pr.D2V),
-                        ("Suv", pr.DUV)]:
+        for name, f in [
+            ("S", pr.Value),
+            ("Su", pr.D1U),
+            ("Sv", pr.D1V),
+            ("Suu", pr.D2U),
+            ("Svv", pr.D2V),
+            ("Suv", pr.DUV),
+        ]:
             p = f()
             assert np.allclose([p.X(), p.Y(), p.Z()], d[name][i], rtol=0, atol=1e-10), name
 

@@ -407,3 +407,26 @@ def _surf_height(mesh, x, y):
     it = mtri.LinearTriInterpolator(mtri.Triangulation(v[:, 0], v[:, 1], mesh.triangles), v[:, 2])
     z = np.asarray(it(np.clip(x, 0, SIZE), np.clip(y, 0, SIZE)), float)
     return np.nan_to_num(z, nan=-1e3)
+
+
+def test_the_programs_are_those_of_opencamlibs_drop_cutter(monkeypatch):
+    """The path jobs drop with the vectorised :class:`BallDropper` (the same contacts as opencamlib's,
+    and several times faster on the many small refinement batches of a job); with opencamlib's own
+    ``BatchDropCutter`` in its place the G-code of every region is the same to the written digits."""
+    from cam_helpers import site_regions, surface_of
+
+    import freeseg_cad.cam.jobs as jobs
+    from freeseg_cad.cam import plan_cam
+    from freeseg_cad.workpieces import workpiece
+
+    wp = workpiece("peaks", 12.0)
+    surf = surface_of(wp, 0.25)
+    regions, locate = site_regions(wp, [(3.0, 3.0), (9.0, 4.0), (6.0, 9.0)])
+
+    def texts():
+        plan = plan_cam(surf, regions, locate, scallop_mm=0.05, baselines=False)
+        return {k: v for k, v in plan.gcode_texts().items() if k != "whole.nc"}
+
+    ours = texts()
+    monkeypatch.setattr(jobs, "BallDropper", lambda mesh, r: DropCutter(mesh, r, threads=1))
+    assert texts() == ours

@@ -80,7 +80,7 @@ def test_faces_tile_the_parent(surf, kind):
     assert sorted(counts.tolist()) == sorted((1 + (part.edge_regions[:, 1] >= 0)).tolist())
     # areas: OCC's precise integration sums to the parent's, and agrees with partition_areas
     assert tf.areas_mm2.sum() == pytest.approx(tf.parent_area_mm2, rel=1e-6)
-    # BRepGProp at tol 1e-9 (what check_outdir.py uses) is good to ~1e-8 here; at 1e-12 it
+    # BRepGProp at tol 1e-9 (what `freeseg check` uses) is good to ~1e-8 here; at 1e-12 it
     # converges on partition_areas' value
     own, total = partition_areas(surf, part)
     np.testing.assert_allclose(own, tf.areas_mm2, rtol=1e-7)

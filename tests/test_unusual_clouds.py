@@ -102,8 +102,9 @@ HOLES = [
         5.0,
         id="saddle_5mm_hole",
     ),
-    # not peaks: the 30 mm peaks part curves up to ~0.9 /mm, and any hole of 15+ nodes hides more than a smooth
-    # bridge can guess (2.3 mm: 0.07 mm off; 4 mm: 0.39 mm off): honest, but not a defect of the fit
+    # not peaks: the 30 mm peaks part curves up to ~0.9 /mm, and any hole of 15+ nodes hides more
+    # than a smooth bridge can guess (2.3 mm: 0.07 mm off; 4 mm: 0.39 mm off): honest, but not a
+    # defect of the fit
 ]
 
 

@@ -61,8 +61,16 @@ def test_a_raster_over_a_plane_passes_with_the_cusp_of_closed_form():
     assert v.regions["R01"].figures.area_xy_mm2 == pytest.approx(201 * 201 * 0.0025)
     j = v.to_json()
     json.dumps(j, allow_nan=False)
-    for key in ("cell_mm", "max_gouge_mm", "scallop_p99_mm", "uncut_fraction", "min_rapid_clearance_mm",
-                "passed", "regions", "whole"):
+    for key in (
+        "cell_mm",
+        "max_gouge_mm",
+        "scallop_p99_mm",
+        "uncut_fraction",
+        "min_rapid_clearance_mm",
+        "passed",
+        "regions",
+        "whole",
+    ):
         assert key in j
     assert j["regions"]["R01"]["passed"] is True
 
@@ -125,8 +133,10 @@ def test_whole_is_checked_on_its_own_and_regions_alone_and_together():
 def test_a_process_pool_gives_the_same_figures_as_inline():
     ys = np.linspace(0.0, 10.0, 15)
     progs = {"R01": raster(ys, x0=0.0, x1=5.0), "R02": raster(ys, x0=5.0, x1=10.0)}
-    regions = {"R01": [[[0.0, 0.0], [5.0, 0.0], [5.0, 10.0], [0.0, 10.0]]],
-               "R02": [[[5.0, 0.0], [10.0, 0.0], [10.0, 10.0], [5.0, 10.0]]]}
+    regions = {
+        "R01": [[[0.0, 0.0], [5.0, 0.0], [5.0, 10.0], [0.0, 10.0]]],
+        "R02": [[[5.0, 0.0], [10.0, 0.0], [10.0, 10.0], [5.0, 10.0]]],
+    }
     inline = _verify(progs, regions)
     with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as ex:
         pooled = _verify(progs, regions, executor=ex)
@@ -137,28 +147,45 @@ def test_a_process_pool_gives_the_same_figures_as_inline():
 
 
 def test_the_cell_is_chosen_from_the_scallop_and_the_smallest_ball():
-    v = verify_programs(plane(), {"R01": raster(np.linspace(0.0, 10.0, 21))}, {"R01": SQUARE},
-                        stock_mm=0.3, scallop_mm=0.05)
+    v = verify_programs(
+        plane(), {"R01": raster(np.linspace(0.0, 10.0, 21))}, {"R01": SQUARE}, stock_mm=0.3, scallop_mm=0.05
+    )
     assert v.cell_mm == pytest.approx(0.05)  # ⌀2 at 0.05 mm: step-over 0.62 mm / 12, rounded down
 
 
 def test_a_sloped_plane_and_a_program_zero():
     """z = 0.1 x + 2 and a program written with its zero at (1, 2, 3): the same finish."""
     ys = np.linspace(0.0, 10.0, 21)
-    lines = ["%", "(tool T3 BM2: ball end mill D2 mm)", "G17 G21 G90 G94 G40 G49 G80", "G54", "T3 M6",
-             "G43 H3 G0 Z10", "S20000 M3", "G0 X-1 Y-2", "G0 X-1 Y-2 Z-0.5",
-             f"G1 Z{-1 + R * (np.sqrt(1.01) - 1):.6f} F300"]
+    lines = [
+        "%",
+        "(tool T3 BM2: ball end mill D2 mm)",
+        "G17 G21 G90 G94 G40 G49 G80",
+        "G54",
+        "T3 M6",
+        "G43 H3 G0 Z10",
+        "S20000 M3",
+        "G0 X-1 Y-2",
+        "G0 X-1 Y-2 Z-0.5",
+        f"G1 Z{-1 + R * (np.sqrt(1.01) - 1):.6f} F300",
+    ]
     for k, y in enumerate(ys):
         a, b = (0.0, 10.0) if k % 2 == 0 else (10.0, 0.0)
         for x in np.linspace(a, b, 11):  # the ball centre follows the plane offset along its normal
             z = 0.1 * x + 2 + R * (np.sqrt(1 + 0.01) - 1)
             lines.append(f"G1 X{x - 1:.6f} Y{y - 2:.6f} Z{z - 3:.6f} F600")
     lines += ["G0 Z10", "M30", "%"]
-    v = verify_programs(plane(0.1, 0.0, 2.0), {"R01": "\n".join(lines)}, {"R01": SQUARE}, stock_mm=0.3,
-                        scallop_mm=0.05, cell_mm=0.05, program_zero_mm=(1.0, 2.0, 3.0))
+    v = verify_programs(
+        plane(0.1, 0.0, 2.0),
+        {"R01": "\n".join(lines)},
+        {"R01": SQUARE},
+        stock_mm=0.3,
+        scallop_mm=0.05,
+        cell_mm=0.05,
+        program_zero_mm=(1.0, 2.0, 3.0),
+    )
     assert v.segmented.figures.max_gouge_mm < 1e-6
     # passes up the slope: the cylinder around them, tilted by a, leaves the flat cusp / cos a
-    inner = v.residual_mm[:, int(2 / 0.05):int(8 / 0.05)]
+    inner = v.residual_mm[:, int(2 / 0.05) : int(8 / 0.05)]
     assert inner.max() == pytest.approx(cusp(0.5) * np.sqrt(1.01), abs=2e-6)  # 1e-6 mm G-code, float32 map
     assert inner[int(round(0.25 / 0.05))].min() == pytest.approx(cusp(0.5) * np.sqrt(1.01), abs=2e-6)
 
@@ -175,11 +202,19 @@ def _outdir(tmp_path, program: str, *, surface=True):
     out = tmp_path / "out"
     (out / "toolpaths").mkdir(parents=True)
     (out / "toolpaths" / "R01.nc").write_text(program)
-    cam = {"tool_type": "ball", "tool_diameter_mm": 2.0, "tool_number": 3.0, "scallop_height_mm": 0.05,
-           "depth_of_cut_mm": 0.3}
-    man = {"format": "freeseg-manifest", "version": 1,
-           "regions": [{"id": "R01", "outline_uv": SQUARE, "cam": cam, "gcode": "toolpaths/R01.nc"}],
-           "comparison": {"segmented": {"order": ["R01"]}}}
+    cam = {
+        "tool_type": "ball",
+        "tool_diameter_mm": 2.0,
+        "tool_number": 3.0,
+        "scallop_height_mm": 0.05,
+        "depth_of_cut_mm": 0.3,
+    }
+    man = {
+        "format": "freeseg-manifest",
+        "version": 1,
+        "regions": [{"id": "R01", "outline_uv": SQUARE, "cam": cam, "gcode": "toolpaths/R01.nc"}],
+        "comparison": {"segmented": {"order": ["R01"]}},
+    }
     (out / "manifest.json").write_text(json.dumps(man))
     if surface:
         plane().save(out / "surface.npz")
@@ -278,7 +313,8 @@ def test_the_order_falls_back_when_the_plan_is_the_whole_raster():
     from freeseg_cad.verify.outdir import _order
 
     progs = {"R01": 1, "R02": 2, "R03": 3, "whole": 4}
-    man = {"comparison": {"segmented": {"order": ["whole"]},
-                          "segmented_by_region": {"order": ["R02", "R01"]}}}
+    man = {
+        "comparison": {"segmented": {"order": ["whole"]}, "segmented_by_region": {"order": ["R02", "R01"]}}
+    }
     assert _order(man, progs) == ["R02", "R01", "R03"]  # a region program the order lacks still runs, last
     assert _order({"comparison": None}, progs) == ["R01", "R02", "R03"]

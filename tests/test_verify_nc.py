@@ -109,8 +109,10 @@ def test_a_missing_file_is_an_input_error(tmp_path):
 
 
 def test_tool_changes_inside_a_program_change_the_ball():
-    text = ("%\n(tool T1 a: ball end mill D2 mm)\n(tool T2 b: ball end mill D6 mm)\nT1 M6\nS1000 M3\n"
-            "G0 X0 Y0 Z5\nG1 Z0 F100\nG0 Z5\nT2 M6\nG0 X5\nG1 Z0\nM30\nG1 X99 (after the end: ignored)\n")
+    text = (
+        "%\n(tool T1 a: ball end mill D2 mm)\n(tool T2 b: ball end mill D6 mm)\nT1 M6\nS1000 M3\n"
+        "G0 X0 Y0 Z5\nG1 Z0 F100\nG0 Z5\nT2 M6\nG0 X5\nG1 Z0\nM30\nG1 X99 (after the end: ignored)\n"
+    )
     p = read_program(text)
     assert p.radius_mm.tolist() == [1.0, 1.0, 3.0, 3.0]
     assert p.tool.tolist() == [1, 1, 2, 2]
@@ -124,8 +126,10 @@ def test_a_feed_move_with_the_spindle_stopped_is_a_notice():
 
 
 def test_comments_in_either_form_hide_their_text():
-    ok = read_program("%\n(tool T1 a; b: ball end mill D2 mm)\nT1 M6 ; change (to T1\nG0 X0 Y0 Z5 (up)\n"
-                      "G0 X1 ; G20 here is a comment\nM30\n")
+    ok = read_program(
+        "%\n(tool T1 a; b: ball end mill D2 mm)\nT1 M6 ; change (to T1\nG0 X0 Y0 Z5 (up)\n"
+        "G0 X1 ; G20 here is a comment\nM30\n"
+    )
     assert ok.tip_mm.tolist() == [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0]]
     assert ok.tools_mm == {1: 2.0}
     with pytest.raises(InputError, match="line 3: unbalanced or nested"):

@@ -55,9 +55,9 @@ def test_two_passes_leave_the_cusp_of_closed_form(s):
     tips = np.array([[1.0, y0, 0.0], [9.0, y0, 0.0], [9.0, y0 + s, 0.0], [1.0, y0 + s, 0.0]])
     env = _full(g, envelope(g, chain_pieces(tips, [r, r, r])))
     j = int(round(5.0 / c))  # the midline is a row of nodes
-    mid = env[j, int(3 / c):int(7 / c)]
+    mid = env[j, int(3 / c) : int(7 / c)]
     assert mid == pytest.approx(r - np.sqrt(r * r - (s / 2) ** 2), abs=1e-12)
-    between = env[int(round(y0 / c)) + 1:int(round((y0 + s) / c)), int(3 / c):int(7 / c)]
+    between = env[int(round(y0 / c)) + 1 : int(round((y0 + s) / c)), int(3 / c) : int(7 / c)]
     assert between.max() == pytest.approx(r - np.sqrt(r * r - (s / 2) ** 2), abs=1e-12)
 
 
@@ -85,8 +85,11 @@ _coord = st.floats(2.0, 8.0, allow_nan=False)
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.lists(st.tuples(_coord, _coord, st.floats(-2.0, 2.0)), min_size=2, max_size=7),
-       st.floats(0.3, 2.5), st.booleans())
+@given(
+    st.lists(st.tuples(_coord, _coord, st.floats(-2.0, 2.0)), min_size=2, max_size=7),
+    st.floats(0.3, 2.5),
+    st.booleans(),
+)
 def test_chain_equals_the_union_of_its_capsules(points, radius, vertical):
     """Cylinders plus the balls at the ends and on the bends (only where a ball can be lowest) give
     exactly the minimum over every move's own capsule: also with vertical and repeated points."""

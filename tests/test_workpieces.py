@@ -42,12 +42,15 @@ def _old_sample_points(wp, *, pitch_mm, noise_mm, seed, scattered, n_points=None
     return np.column_stack([x, y, z])
 
 
-@pytest.mark.parametrize("kw", [
-    dict(name="paper", size=100, pitch_mm=1.0, noise_mm=0.0035, seed=0, scattered=False),
-    dict(name="peaks", size=50, pitch_mm=0.7, noise_mm=0.002, seed=2, scattered=False),
-    dict(name="bumps", size=40, pitch_mm=0.4, noise_mm=0.0035, seed=3, scattered=True),
-    dict(name="saddle", size=100, pitch_mm=1.0, noise_mm=0.0, seed=1, scattered=True, n_points=5000),
-])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(name="paper", size=100, pitch_mm=1.0, noise_mm=0.0035, seed=0, scattered=False),
+        dict(name="peaks", size=50, pitch_mm=0.7, noise_mm=0.002, seed=2, scattered=False),
+        dict(name="bumps", size=40, pitch_mm=0.4, noise_mm=0.0035, seed=3, scattered=True),
+        dict(name="saddle", size=100, pitch_mm=1.0, noise_mm=0.0, seed=1, scattered=True, n_points=5000),
+    ],
+)
 def test_defaults_are_the_points_of_before(kw):
     kw = dict(kw)
     wp = workpiece(kw.pop("name"), kw.pop("size"))
@@ -65,11 +68,18 @@ def test_outline_areas_are_exact(outline):
     assert poly.is_valid and poly.geom_type == "Polygon"
     assert len(poly.interiors) == {"holes": 2}.get(outline, 0)
     assert poly.area == pytest.approx(EXACT_XY[outline], rel=2e-5)  # circles as 1024-gons
-    assert part.contains([0.0, 100.0, 50.0], [0.0, 100.0, 50.0]).tolist() == {
-        "square": [True, True, True], "disc": [False, False, True],
-        "L": [True, False, True], "holes": [True, True, True]}[outline]
+    assert (
+        part.contains([0.0, 100.0, 50.0], [0.0, 100.0, 50.0]).tolist()
+        == {
+            "square": [True, True, True],
+            "disc": [False, False, True],
+            "L": [True, False, True],
+            "holes": [True, True, True],
+        }[outline]
+    )
     assert workpiece_outline("paper", outline, size_mm=40).area_xy_mm2 == pytest.approx(
-        EXACT_XY[outline] * 0.16, rel=1e-14)
+        EXACT_XY[outline] * 0.16, rel=1e-14
+    )
 
 
 class _Surface:
@@ -202,12 +212,27 @@ def test_bad_pattern_options_are_input_errors():
 
 def test_cli_writes_a_pattern_with_its_truth(tmp_path, capsys):
     cloud, truth = tmp_path / "c.txt", tmp_path / "t.npz"
-    rc = main(["workpiece", "paper", "-o", str(cloud), "--pattern", "rings", "--outline", "disc",
-               "--pitch-mm", "1", "--truth", str(truth)])
+    rc = main(
+        [
+            "workpiece",
+            "paper",
+            "-o",
+            str(cloud),
+            "--pattern",
+            "rings",
+            "--outline",
+            "disc",
+            "--pitch-mm",
+            "1",
+            "--truth",
+            str(truth),
+        ]
+    )
     assert rc == 0
     lines = cloud.read_text().splitlines()
-    assert lines[0] == ("# freeseg workpiece paper: size 100 mm, pitch 1 mm, noise 0.0035 mm, seed 0, "
-                        "rings, outline disc")
+    assert lines[0] == (
+        "# freeseg workpiece paper: size 100 mm, pitch 1 mm, noise 0.0035 mm, seed 0, rings, outline disc"
+    )
     xyz = np.loadtxt(cloud, skiprows=2)
     t = np.load(truth)
     assert np.array_equal(xyz[:, 0], t["x"]) and np.array_equal(xyz[:, 1], t["y"])

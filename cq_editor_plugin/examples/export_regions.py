@@ -41,5 +41,8 @@ log(f"wrote {len(manifest['regions'])} regions to {out}" + (f"; see {out / 'repo
 faces = [cq.importers.importStep(str(out / r["step"])).val() for r in manifest["regions"]]  # as CAM sees them
 tol = fsq.display_deflection_mm(faces)  # meshed once for display at a deflection fitting the part
 for region, face in zip(manifest["regions"], faces, strict=True):
-    show_object(fsq.display_object(face, deflection_mm=tol), name=region["id"],
-                options={"color": fsq.colour_of(region["kind"]), "alpha": 1.0, "edgecolor": "#1a1a1a"})
+    show_object(
+        fsq.display_object(face, deflection_mm=tol),
+        name=region["id"],
+        options={"color": fsq.colour_of(region["kind"]), "alpha": 1.0, "edgecolor": "#1a1a1a"},
+    )

@@ -6,7 +6,6 @@ workpiece is one of freeseg_cad's exact test surfaces (``paper``, ``peaks``, ``s
 measured points and the workpiece block (a solid whose top is the fitted surface, see-through).
 """
 
-
 import cq_editor_plugin as fsq  # import first: Workplane method, and libraries kept across renders
 import freeseg_cad as fs
 

@@ -33,8 +33,10 @@ def sample_path(name: str) -> Path:
     for folder in (here.parents[1] / "models" / "samples", Path.cwd() / "models" / "samples"):
         if (folder / name).is_file():
             return folder / name
-    raise FileNotFoundError(f"{name}: not found in models/samples/ (run from a freeseg_cad source tree, or "
-                            "write one with `freeseg workpiece paper -o paper_1mm.txt`)")
+    raise FileNotFoundError(
+        f"{name}: not found in models/samples/ (run from a freeseg_cad source tree, or "
+        "write one with `freeseg workpiece paper -o paper_1mm.txt`)"
+    )
 
 
 cloud = fs.read_cloud(sample_path(SAMPLE))
@@ -45,7 +47,9 @@ if STRIDE > 1:  # thin the grid: keep the nodes whose row and column index are m
     pts = pts[(ij % STRIDE == 0).all(axis=1)]
 
 result = fs.segment(pts, toolpaths=False)
-log(f"{SAMPLE}: {len(pts)} points, {len(result.regions)} regions: "
-    + ", ".join(f"{r.id} {r.kind} {r.area_mm2:.0f} mm²" for r in result.regions))
+log(
+    f"{SAMPLE}: {len(pts)} points, {len(result.regions)} regions: "
+    + ", ".join(f"{r.id} {r.kind} {r.area_mm2:.0f} mm²" for r in result.regions)
+)
 
 fsq.show_segmentation(result, show_object, cloud=True)

@@ -38,16 +38,30 @@ largest = regions.faces(cq.selectors.AreaNthSelector(-1))  # plain CadQuery from
 kind = result.regions[[f.isSame(largest.val()) for f in regions.vals()].index(True)].kind
 boundary = largest.edges()  # the region's outer and inner boundary edges
 concave = cq.Workplane("XY").add([r.face for r in result.regions if r.kind == "concave"])
-log(f"{regions.size()} regions; the largest is {kind}, {largest.val().Area():.0f} mm², "
-    f"{boundary.size()} boundary edges, {sum(e.Length() for e in boundary.vals()):.0f} mm long")
+log(
+    f"{regions.size()} regions; the largest is {kind}, {largest.val().Area():.0f} mm², "
+    f"{boundary.size()} boundary edges, {sum(e.Length() for e in boundary.vals()):.0f} mm long"
+)
 
 tol = fsq.display_deflection_mm(regions)  # one display deflection for the whole part
-show_object(fsq.display_object(regions, deflection_mm=tol), name="all regions",
-            options={"color": (0.6, 0.6, 0.6), "alpha": 0.35})
-show_object(fsq.display_object(largest, deflection_mm=tol), name="largest region",
-            options={"color": fsq.colour_of(kind)})
-show_object(fsq.display_object(boundary, deflection_mm=tol), name="largest region's boundary",
-            options={"color": (0.0, 0.0, 0.0)})
+show_object(
+    fsq.display_object(regions, deflection_mm=tol),
+    name="all regions",
+    options={"color": (0.6, 0.6, 0.6), "alpha": 0.35},
+)
+show_object(
+    fsq.display_object(largest, deflection_mm=tol),
+    name="largest region",
+    options={"color": fsq.colour_of(kind)},
+)
+show_object(
+    fsq.display_object(boundary, deflection_mm=tol),
+    name="largest region's boundary",
+    options={"color": (0.0, 0.0, 0.0)},
+)
 if concave.size():
-    show_object(fsq.display_object(concave, deflection_mm=tol), name="concave regions",
-                options={"color": fsq.colour_of("concave")})
+    show_object(
+        fsq.display_object(concave, deflection_mm=tol),
+        name="concave regions",
+        options={"color": fsq.colour_of("concave")},
+    )

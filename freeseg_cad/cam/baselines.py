@@ -1,7 +1,8 @@
 """What a CAM engineer would program instead of segmenting: the baselines of ``comparison.baselines``.
 
 - ``single_raster``: one raster over the whole part with the largest ball that fits everywhere and
-  one step-over, the tightest spot's (the paper's comparison; DESIGN.md's ``comparison.whole``).
+  one step-over, the tightest spot's (the paper's comparison; the manifest key ``comparison.whole``,
+  docs/format.md).
 - ``constant_scallop``: the same ball over the whole part with the pass spacing varying from pass
   to pass (:func:`adaptive_offsets`): each spacing is the smallest step-over of the strip between
   the two passes, so the scallop holds everywhere and only the passes that cross a tight spot

@@ -253,7 +253,12 @@ def _fmt(v: float) -> str:
 
 
 def _clean(s: str) -> str:
-    return re.sub(r"[()\n\r;]", " ", str(s)).encode("ascii", "replace").decode("ascii")
+    """Text safe inside an RS-274 comment: no nested parentheses (brackets instead), no ``;`` (a
+    comma: some controls end a block there), one line, ASCII."""
+    s = str(s).translate(
+        str.maketrans({"(": "[", ")": "]", ";": ",", "\n": " ", "\r": " ", "µ": "u", "²": "2"})
+    )
+    return s.encode("ascii", "replace").decode("ascii")
 
 
 def _move_lines(program: Program, datum: Datum) -> list[str]:

@@ -33,7 +33,7 @@ Machine profile::
     max_spindle_rpm = 24000.0
     max_feed_mm_min = 10000.0
     rapid_mm_min = 24000.0
-    tool_change_s = 6.0
+    tool_change_s = 5.0
     clearance_mm = 2.0                  # retract height above the highest tool tip under a traverse
     plunge_mm = 0.5                     # the rapid descent stops this far above the entry point
     plunge_feed_fraction = 0.5          # the plunge runs at this fraction of the cutting feed
@@ -158,8 +158,10 @@ class Machine:
     tool_change_s : float
         Time of one tool change (M6).
     clearance_mm : float
-        Retracts rise this far above the highest tool-tip position under the traverse; programs
-        start and end this far above the highest tool tip of the program.
+        Retracts rise this far above the highest tool-tip position under the traverse (the whole
+        ball clears the unmachined stock by this much all along it). Every program starts and ends
+        at the job's one safe height: the part's highest point + the stock allowance + this
+        clearance (:func:`freeseg_cad.cam.context.make_datum`).
     plunge_mm : float
         A rapid descent stops this far above the entry point; the rest is fed.
     plunge_feed_fraction : float

@@ -107,6 +107,16 @@ class CamPlan:
                 return r
         raise KeyError(region_id)
 
+    @property
+    def region_order(self) -> tuple[str, ...]:
+        """The region programs in the order they run: ``machining.order``, or where the plan
+        recommended is the single raster (``order == ("whole",)``) the order of the region programs
+        it was compared with."""
+        if "whole" not in self.machining.order:
+            return tuple(self.machining.order)
+        by_region = None if self.compared is None else self.compared.segmented_by_region
+        return tuple(by_region.order) if by_region is not None else ()
+
     def gcode_texts(self, *, baselines: bool = True) -> dict[str, str]:
         """``{file name: G-code text}``: ``R01.nc``... and ``whole.nc``, and with ``baselines`` the
         other baselines' programs under ``baselines/``.
@@ -118,7 +128,7 @@ class CamPlan:
         """
         if self.whole.program is None:
             raise CamError("this plan has no tool paths: plan with toolpaths=True to write G-code")
-        order = {rid: i + 1 for i, rid in enumerate(self.machining.order)}
+        order = {rid: i + 1 for i, rid in enumerate(self.region_order)}
         out = {}
         for r in (*self.regions, self.whole):
             c = r.params
@@ -153,7 +163,7 @@ class CamPlan:
     def setup_rows(self) -> list[dict]:
         """Per region the setup sheet's CAM data (T number, tool, feeds, tolerance, stock, reach,
         position in the order), region order."""
-        order = {rid: i + 1 for i, rid in enumerate(self.machining.order)}
+        order = {rid: i + 1 for i, rid in enumerate(self.region_order)}
         rows = []
         for r in self.regions:
             c = r.params

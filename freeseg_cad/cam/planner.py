@@ -301,16 +301,24 @@ def _fallback(
 
 
 def _faster_notices(c: Comparison) -> list[Notice]:
+    """A ``baseline_faster`` notice for each baseline that finishes the part sooner than the plan
+    recommended (the region programs, or the single raster where they lost to it)."""
+    recommended = c.segmented.time_s
+    what = "the region programs" if c.segmented_by_region is None else "the single raster recommended"
     out = []
-    for name, red in c.time_reduction_vs.items():
-        if red < 0 and c.segmented_by_region is None:
-            out.append(
-                Notice(
-                    "baseline_faster",
-                    f"the {name} baseline finishes the part {-red:.1%} faster than "
-                    "the region programs (comparison.baselines): consider machining it that way",
-                )
+    for b in c.baselines:
+        t = b.summary.time_s
+        if (b.name == "single_raster" and c.segmented_by_region is not None) or not (0.0 < t < recommended):
+            continue
+        out.append(
+            Notice(
+                "baseline_faster",
+                f"the {b.name} baseline ({b.tool}"
+                + (f" + {b.rest_tool}" if b.rest_tool else "")
+                + f") finishes the part in {t / 60:.1f} min, {1.0 - t / recommended:.1%} less than "
+                f"{what} ({recommended / 60:.1f} min; comparison.baselines): consider machining it that way",
             )
+        )
     return out
 
 
@@ -475,7 +483,9 @@ def plan_cam(
     scallop_mm : float
         Target scallop height, mm (:func:`~freeseg_cad.cam.formulas.check_scallop_mm`).
     toolpaths : bool
-        Compute the tool paths (opencamlib), the ``toolpath`` entries, baselines and comparison.
+        Compute the tool paths, the ``toolpath`` entries, baselines and comparison. The path jobs
+        drop the ball with :class:`~freeseg_cad.cam.dropcutter.BallDropper` (numpy, the same
+        contacts as opencamlib's drop cutter, which the tests use as the reference).
     outline : shapely Polygon, optional
         The part's outline in xy (holes allowed); None: the surface's domain box. Paths stay inside
         it and the tool centre reaches it.

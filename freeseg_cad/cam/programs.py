@@ -107,8 +107,11 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
     between the boundary and the contact line is reached neither by this region's passes (they end
     with the centre on the boundary) nor by the downhill neighbour's ball. These contours move the
     centre out by ``delta = R (grad f . n_in) / sqrt(1 + |grad f|^2)`` (into the neighbour, or
-    beyond the part's open edge), then inward in even steps of at most a step-over across the strip.
-    The part's holes keep the centre on their edge.
+    beyond the part's open edge), then inward in even steps: the contact lines of the passes (at
+    ``delta``) and of the contours are at most a step ``2 sqrt(h (2R - h)) / sqrt(1 + |grad f|^2)``
+    apart across the slope, and the first is within half a step of the boundary; where ``delta`` is
+    under half a step the passes' own ball leaves less than the scallop and no contour runs. The
+    part's holes keep the centre on their edge.
     """
     import shapely
 
@@ -131,13 +134,17 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
             delta[shapely.distance(hole_edge, shapely.points(ring)) < 1e-6] = 0.0
         if delta.max(initial=0.0) <= 0.0:
             continue
-        # rings a step-over apart across the slope (the raster's spacing is for its own direction)
+        # the passes' contact line is at delta, the boundary at 0: contact lines no farther apart
+        # than a step across the slope, the first within half a step of the boundary (one-sided)
         h = ctx.st.scallop_mm
-        step = min(spacing_mm, 2.0 * np.sqrt(h * (2 * radius_mm - h)) / float(slope[delta > 0].max()))
-        rings = int(np.ceil(delta.max() / step))
-        for j in range(rings):  # evenly: contact lines at most a step apart down to the passes' own
-            off = delta * (1.0 - j / rings)
-            for a, b in _runs(off > 0.02 * step):
+        step = np.minimum(spacing_mm, 2.0 * np.sqrt(h * (2 * radius_mm - h)) / slope)
+        span = delta - 0.5 * step
+        need = np.where(span > 0.0, np.ceil(np.maximum(span, 0.0) / step), 0.0).astype(np.int64)
+        gap = np.where(need > 0, span / np.maximum(need, 1), 0.0)
+        for k in range(int(need.max(initial=0))):
+            off = (need - k) * gap  # this ring's offset at each point (where it is needed)
+            live = need > k
+            for a, b in _runs(live):  # where the count changes, the ring steps by under a gap
                 if b - a >= 2:
                     out.append(np.round(ring[a:b] + off[a:b, None] * n[a:b], 4))
     return out

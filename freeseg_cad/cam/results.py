@@ -1,8 +1,8 @@
 """The CAM plan's results as frozen dataclasses; ``to_json()`` gives the manifest's dicts.
 
-- :class:`RegionCam`: a region's finishing parameters, the manifest's ``regions[].cam`` (DESIGN.md's
-  keys first, then the rest areas, then the extras); also the STEP attributes (``None`` values are
-  JSON ``null``: leave them out of STEP).
+- :class:`RegionCam`: a region's finishing parameters, the manifest's ``regions[].cam`` (the required
+  keys first, then the rest areas, then the extras: docs/format.md); also the STEP attributes (``None``
+  values are JSON ``null``: leave them out of STEP).
 - :class:`ToolpathFigures`: a program's lengths and times, ``regions[].toolpath``.
 - :class:`ProgramSummary`, :class:`Baseline`, :class:`Comparison`: ``comparison`` with its
   ``whole`` (the single raster), ``segmented``, reductions, ``baselines`` and ``time_reduction_vs``.
@@ -201,8 +201,8 @@ class Baseline:
 class Comparison:
     """The manifest's ``comparison``: the region programs against the baselines.
 
-    ``whole`` is the ``single_raster`` baseline (DESIGN.md's key); the reductions are
-    ``1 - segmented / baseline`` of the totals (motion, transfers, tool changes).
+    ``whole`` is the ``single_raster`` baseline (the manifest key ``comparison.whole``, docs/format.md);
+    the reductions are ``1 - segmented / baseline`` of the totals (motion, transfers, tool changes).
     """
 
     whole_tool_id: str

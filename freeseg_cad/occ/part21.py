@@ -16,8 +16,8 @@ reals, integers and strings)::
     #36 = REAL_REPRESENTATION_ITEM('feed_mm_min',1250.5);
 
 (``#5`` the product's PRODUCT_DEFINITION, ``#292`` the geometric context of its shape
-representation). All entities of a file are added in one pass with fresh ids: a few ms per file
-plus ~10 µs per attribute, against ~20 ms per attribute through the OCP binding (DESIGN.md).
+representation). All entities of a file are added in one pass with fresh ids, a text operation far
+cheaper than adding them through the OCP binding (figures: docs/benchmarks.md).
 
 Entities are found without reading the whole file from Python (a file holds up to a few hundred
 thousand entities, its surfaces' poles): the products by ``str.find`` of their type names, the
@@ -130,8 +130,12 @@ def attribute_rows(attributes: Mapping[str, object]) -> list[tuple[str, str, str
     return rows
 
 
-def _attribute_entities(rows: list[tuple[str, str, str]], pd_id: int, ctx_id: int, first_id: int,
-                        ) -> list[str]:
+def _attribute_entities(
+    rows: list[tuple[str, str, str]],
+    pd_id: int,
+    ctx_id: int,
+    first_id: int,
+) -> list[str]:
     """The CAx-IF entities of one product's attributes as DATA-section lines, ids from ``first_id``."""
     lines = []
     n = first_id
@@ -341,8 +345,10 @@ def _renumbered(body: str, new: dict[int, int]) -> str:
     """``body`` with the references in ``new`` replaced (strings left alone)."""
     parts, last = [], 0
     for q in _QUOTED.finditer(body):
-        parts += [_REF.sub(lambda m: f"#{new.get(int(m.group(1)), int(m.group(1)))}", body[last : q.start()]),
-                  q.group(0)]
+        parts += [
+            _REF.sub(lambda m: f"#{new.get(int(m.group(1)), int(m.group(1)))}", body[last : q.start()]),
+            q.group(0),
+        ]
         last = q.end()
     parts.append(_REF.sub(lambda m: f"#{new.get(int(m.group(1)), int(m.group(1)))}", body[last:]))
     return "".join(parts)

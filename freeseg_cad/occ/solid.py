@@ -71,8 +71,9 @@ def _bottom(rings, zb: float):
     return fix.Face()
 
 
-def block_solid(surface: BSplineSurface, top_faces, *, depth_mm: float | None = None, tol: float = 1e-6,
-                rings=None):
+def block_solid(
+    surface: BSplineSurface, top_faces, *, depth_mm: float | None = None, tol: float = 1e-6, rings=None
+):
     """A valid solid: ``top_faces`` (that tile the surface), vertical walls, a flat bottom.
 
     Parameters

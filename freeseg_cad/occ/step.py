@@ -15,9 +15,9 @@ writer has no metadata mode):
   ``Rxx_boundary``, whose shape is the face's wires as free 3D curves (a GEOMETRIC_CURVE_SET), for
   CAM systems that contain an operation by a boundary curve.
 
-:func:`read_step_metadata` reads any of them back the way ``check_outdir.py`` does. Colours are sRGB
-values in 0..1 as they appear in the files' COLOUR_RGB (OpenCascade's ``Quantity_Color`` holds linear
-RGB; it converts itself with ``Quantity_TOC_sRGB``). docs/step.md has the layout and the colours.
+:func:`read_step_metadata` reads any of them back (``freeseg check`` reads the files with it). Colours
+are sRGB values in 0..1 as they appear in the files' COLOUR_RGB (OpenCascade's ``Quantity_Color`` holds
+linear RGB; it converts itself with ``Quantity_TOC_sRGB``). docs/step.md has the layout and the colours.
 """
 
 from __future__ import annotations
@@ -256,8 +256,9 @@ class _Doc:
         from OCP.Quantity import Quantity_Color, Quantity_TOC_sRGB
         from OCP.XCAFDoc import XCAFDoc_ColorCurv, XCAFDoc_ColorSurf
 
-        self.colours.SetColor(label, Quantity_Color(*rgb, Quantity_TOC_sRGB),
-                              XCAFDoc_ColorCurv if curve else XCAFDoc_ColorSurf)
+        self.colours.SetColor(
+            label, Quantity_Color(*rgb, Quantity_TOC_sRGB), XCAFDoc_ColorCurv if curve else XCAFDoc_ColorSurf
+        )
 
     def sub_shape(self, parent, shape, name: str, rgb=None):
         sub = self.shapes.AddSubShape(parent, shape)
@@ -394,8 +395,8 @@ def write_region_step(
 
 
 def _face_key(face):
-    """Area (mm²) and centroid of a face, for matching copies of a face (slow on big B-splines:
-    seconds per face at 1e6 points; the last resort of :func:`_match_faces`)."""
+    """Area (mm²) and centroid of a face, for matching copies of a face (slow on big B-splines: an
+    area integration per face; the last resort of :func:`_match_faces`)."""
     from OCP.BRepGProp import BRepGProp
     from OCP.GProp import GProp_GProps
 
@@ -445,8 +446,13 @@ def _match_faces(solid, faces, *, tol_mm: float = 1e-4) -> list:
         if hit is None:
             corners = corners if corners is not None else [_corners(g) for g in own]
             c = _corners(f)
-            same = [i for i, g in enumerate(corners) if i not in used and g.shape == c.shape
-                    and (len(c) == 0 or float(np.abs(g - c).max()) <= tol_mm)]
+            same = [
+                i
+                for i, g in enumerate(corners)
+                if i not in used
+                and g.shape == c.shape
+                and (len(c) == 0 or float(np.abs(g - c).max()) <= tol_mm)
+            ]
             hit = same[0] if len(same) == 1 and len(c) > 0 else None
         if hit is not None:
             used.add(hit)
@@ -457,8 +463,14 @@ def _match_faces(solid, faces, *, tol_mm: float = 1e-4) -> list:
             continue
         keys = keys if keys is not None else {i: _face_key(g) for i, g in enumerate(own) if i not in used}
         a, c = _face_key(f)
-        hit = next((i for i, (ag, cg) in keys.items() if i not in used and abs(ag - a) <= 1e-7 * max(a, 1.0)
-                    and math.dist(c, cg) <= tol_mm), None)
+        hit = next(
+            (
+                i
+                for i, (ag, cg) in keys.items()
+                if i not in used and abs(ag - a) <= 1e-7 * max(a, 1.0) and math.dist(c, cg) <= tol_mm
+            ),
+            None,
+        )
         if hit is not None:
             used.add(hit)
             out[k] = own[hit]

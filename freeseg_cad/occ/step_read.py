@@ -1,4 +1,4 @@
-"""Reading STEP files back the way OpenCascade's XCAF reader (and ``check_outdir.py``) sees them:
+"""Reading STEP files back the way OpenCascade's XCAF reader sees them (and ``freeseg check`` with it):
 names, colours, CAx-IF user-defined attributes (metadata mode), faces and named sub-shapes.
 
 :func:`read_step_metadata` is re-exported by :mod:`freeseg_cad.occ.step`.
@@ -25,7 +25,7 @@ class StepMetadata:
         Every ``TDataStd_Name`` on the shape labels and their children (products, component
         instances, named sub-faces), in a depth-first walk; repeats are kept.
     n_coloured_labels : int
-        Labels with a generic, surface or curve colour (what ``check_outdir.py`` counts).
+        Labels with a generic, surface or curve colour (what ``freeseg check`` counts).
     colours : dict of str -> (3,) float
         sRGB colour (0..1) per name, for the labels that have both (a face's own colour wins over
         its product's, as the walk visits sub-labels last).
@@ -162,9 +162,10 @@ def _colour(lab):
 def read_step_metadata(path: str | os.PathLike) -> StepMetadata:
     """Names, colours, user-defined attributes and faces of a STEP file, read by OpenCascade.
 
-    Reads as ``check_outdir.py`` does: ``STEPCAFControl_Reader`` with name, colour and metadata
-    modes and ``read.stepcaf.subshapes.name = 1``, then walks the shape labels and their
-    children, checking ``IsAttribute`` before ``FindAttribute``.
+    Reads with ``STEPCAFControl_Reader`` in name, colour and metadata modes and
+    ``read.stepcaf.subshapes.name = 1``, then walks the shape labels and their children, checking
+    ``IsAttribute`` before ``FindAttribute`` (``FindAttribute`` of a missing attribute crashed
+    through the OCP binding).
 
     Raises
     ------

@@ -40,7 +40,7 @@ def to_geom_surface(surf: BSplineSurface):
         k, m = _knots_mults(t)
         ka = TColStd_Array1OfReal(1, len(k))
         ma = TColStd_Array1OfInteger(1, len(m))
-        for i, (a, b) in enumerate(zip(k, m)):
+        for i, (a, b) in enumerate(zip(k, m, strict=True)):
             ka.SetValue(i + 1, float(a))
             ma.SetValue(i + 1, int(b))
         return ka, ma

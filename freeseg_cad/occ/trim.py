@@ -4,23 +4,24 @@ Each region of a :class:`freeseg_cad.boundary.Partition` becomes one face on the
 ``Geom_BSplineSurface`` restricted to the region's (u, v) box (``Geom_BSplineSurface::Segment``:
 knot insertion, exact, the same parametrisation, so a pcurve means the same on the restriction as on
 the whole surface). A region file then carries only the poles under its region: the whole 303 x 303
-pole net of a 1e6-point fit is 92 000 CARTESIAN_POINTs, 7 MB and ~0.5 s of STEP translation per file.
+pole net of a 1e6-point fit is 92 000 CARTESIAN_POINTs, 7 MB per file (its cost: docs/benchmarks.md).
 The faces are built bottom-up so that neighbours share topology, which is what makes them tile the
 parent face without sewing:
 
 - one ``TopoDS_Vertex`` per partition vertex, at ``S(u, v)``;
 - one ``TopoDS_Edge`` per partition edge: a ``Geom2d_Line`` segment in (u, v) as the pcurve on the
   first adjacent face's surface (``BRepBuilderAPI_MakeEdge(curve2d, surface, V1, V2, 0, length)``),
-  its 3D curve from ``BRepLib.BuildCurves3d`` at ``TOL.edge_tol_mm`` (1e-7 mm; DESIGN.md: the default
-  tolerance failed a check after a STEP round trip). The neighbour on the other side takes the same
-  edge reversed, with the same line added as its pcurve on the neighbour's surface;
+  its 3D curve from ``BRepLib.BuildCurves3d`` at ``TOL.edge_tol_mm`` (1e-7 mm: curves built at the
+  default tolerance changed the area read back from STEP by ~2e-6). The neighbour on the other side
+  takes the same edge reversed, with the same line added as its pcurve on the neighbour's surface;
 - wires assembled with ``BRep_Builder`` (no copies, no re-ordering), the outer loop
   counter-clockwise in (u, v) and holes clockwise, so the region is on the left of every edge and
   each face is ``FORWARD`` with the surface's own normal (up for the graph surfaces).
 
-Nothing is sewn or "fixed" afterwards; :func:`tiling_report` checks the result the way
-``check_outdir.py invariants`` does (BRepCheck, areas, sewing at 1e-3 mm: free edges only on the
-outer boundary, no edge in three faces), optionally after a STEP round trip of every face.
+Nothing is sewn or "fixed" afterwards; :func:`tiling_report` checks the result as ``freeseg check``
+checks the written files (its ``regions`` and ``tiling`` checks, :mod:`freeseg_cad.check`: BRepCheck,
+areas, sewing at 1e-3 mm: free edges only on the outer boundary, no edge in three faces), optionally
+after a STEP round trip of every face.
 OpenCascade failures are raised as :class:`freeseg_cad.errors.TrimError`.
 """
 
@@ -57,7 +58,8 @@ class TrimmedFaces:
         Largest distance between an edge's 3D curve and its curve on the surface.
 
     ``faces`` and ``parent`` are the same as ``cadquery.Face`` objects, made on first use:
-    importing cadquery costs ~1.5 s beyond OpenCascade itself, which the command line never needs.
+    importing cadquery costs time beyond OpenCascade itself (docs/benchmarks.md), which the command
+    line never needs.
     """
 
     shapes: tuple
@@ -182,17 +184,17 @@ def build_trimmed_faces(
         ``progress(message)``, called once when the edges are built (the project's protocol,
         :mod:`freeseg_cad.progress`).
     areas : bool
-        Compute the areas with ``BRepGProp`` (tol 1e-9): a few ms per edge of each face, seconds
-        for a refined segmentation; without, ``areas_mm2`` and ``parent_area_mm2`` are NaN.
+        Compute the areas with ``BRepGProp`` (tol 1e-9; its cost grows with the edges of each face,
+        docs/benchmarks.md); without, ``areas_mm2`` and ``parent_area_mm2`` are NaN.
     check : bool or "full"
         Check every face: ``True`` runs the analyzer's wire and face checks (``BRepCheck_Wire``:
         closed, oriented, not self-intersecting on the face; ``BRepCheck_Face``: wires that do
-        not intersect, classify and orient as outer loop and holes; ~0.1 s at 1e6 points) on top
-        of the edge check every edge gets (``BRepLib_ValidateEdge``, the measure ``BRepCheck``
-        applies). ``"full"`` runs ``BRepCheck_Analyzer`` itself, which adds the vertex checks in
-        each face's context: these visit every edge of the face per vertex, ~0.7 s for one face
-        of 1100 edges, ~1.1 s a refined segmentation at 1e6 points. The tests and
-        ``check_outdir.py invariants`` run the full analyzer on what this builds.
+        not intersect, classify and orient as outer loop and holes) on top of the edge check every
+        edge gets (``BRepLib_ValidateEdge``, the measure ``BRepCheck`` applies). ``"full"`` runs
+        ``BRepCheck_Analyzer`` itself, which adds the vertex checks in each face's context: these
+        visit every edge of the face per vertex, so their cost grows with the square of a face's
+        edges (both costs: docs/benchmarks.md). The tests and ``freeseg check`` (its ``regions``
+        check) run the full analyzer on what this builds.
     restrict : bool
         Put each face on the surface restricted to its (u, v) box (exact; see the module notes);
         without, every face is on the one whole surface.
@@ -234,8 +236,10 @@ def build_trimmed_faces(
         parent = mk.Face()
         P3 = surface.evaluate(V[:, 0], V[:, 1])
         verts = [BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, p))).Vertex() for p in P3]
-        region_geom = [_restricted(geom, V, E, region_loops, surface.domain) if restrict else geom
-                       for region_loops in loops]
+        region_geom = [
+            _restricted(geom, V, E, region_loops, surface.domain) if restrict else geom
+            for region_loops in loops
+        ]
         users: list[list[int]] = [[] for _ in range(len(E))]
         for r, region_loops in enumerate(loops):
             for loop in region_loops:
@@ -274,8 +278,9 @@ def build_trimmed_faces(
             max_dev = max(max_dev, dev)
             occ_edges.append(edge)
         if parent_loops is not None:
-            parent = _parent_on_outline(geom, E, V, occ_edges, parent_loops, users, region_geom,
-                                        tol_mm, check)
+            parent = _parent_on_outline(
+                geom, E, V, occ_edges, parent_loops, users, region_geom, tol_mm, check
+            )
         faces = []
         for r, region_loops in enumerate(loops):
             face = TopoDS_Face()
@@ -341,7 +346,7 @@ def _parent_on_outline(geom, E, V, occ_edges, parent_loops, users, region_geom, 
 
 @dataclass(frozen=True)
 class TilingReport:
-    """How well faces tile their parent (the checks of ``check_outdir.py invariants``).
+    """How well faces tile their parent (the kind of checks ``freeseg check`` runs as ``tiling``).
 
     Attributes
     ----------
@@ -412,7 +417,12 @@ def _step_round_trip(face, path):
 
 
 def tiling_report(
-    faces, parent, *, sew_tol_mm: float = 1e-3, through_step: bool = False, areas: bool = True,
+    faces,
+    parent,
+    *,
+    sew_tol_mm: float = 1e-3,
+    through_step: bool = False,
+    areas: bool = True,
     rings: Sequence[np.ndarray] | None = None,
 ) -> TilingReport:
     """Check that ``faces`` tile ``parent``: validity, areas, gaps and overlaps.
@@ -422,16 +432,17 @@ def tiling_report(
     faces : sequence of cadquery.Face or TopoDS_Face
     parent : cadquery.Face or TopoDS_Face
     sew_tol_mm : float
-        ``BRepBuilderAPI_Sewing`` tolerance (the checker's 1e-3 mm).
+        ``BRepBuilderAPI_Sewing`` tolerance (``freeseg check`` sews at 1e-3 mm too).
     through_step : bool
-        Write each face to its own STEP file and read it back first (what the checker sees).
+        Write each face to its own STEP file and read it back first (what a reader of the files sees).
     areas : bool
-        Integrate the areas with ``BRepGProp`` (tol 1e-9; seconds for faces with hundreds of
-        edges). Without, the area fields are NaN and :attr:`TilingReport.ok` does not judge them.
+        Integrate the areas with ``BRepGProp`` (tol 1e-9; slow for faces with hundreds of edges,
+        docs/benchmarks.md). Without, the area fields are NaN and :attr:`TilingReport.ok` does not
+        judge them.
     rings : sequence of (k, 2) float, optional
         The part's outline rings (xy, mm): free edges must lie within 1e-2 mm of them (as
-        ``check_outdir.py invariants`` checks against the manifest's ``outline``) instead of on
-        the faces' xy bounding box.
+        ``freeseg check`` checks against the manifest's ``outline``) instead of on the faces' xy
+        bounding box.
 
     Returns
     -------

@@ -230,7 +230,7 @@ class Verification:
         return out
 
     def to_json(self) -> dict:
-        """The manifest's ``verification`` object (DESIGN.md keys and more)."""
+        """The manifest's ``verification`` object (its keys: docs/format.md)."""
         s = self.segmented
         g = self.grid
         return {
