@@ -144,9 +144,17 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
         for k in range(int(need.max(initial=0))):
             off = (need - k) * gap  # this ring's offset at each point (where it is needed)
             live = need > k
-            for a, b in _runs(live):  # where the count changes, the ring steps by under a gap
-                if b - a >= 2:
-                    out.append(np.round(ring[a:b] + off[a:b, None] * n[a:b], 4))
+            for a, b in _runs(live):
+                # a piece per ring count, each run one ring sample on at its own offset (past
+                # a corner, into the next count's stretch): no jump of the offset inside a piece
+                cuts = a + 1 + np.flatnonzero(np.diff(need[a:b]) != 0)
+                for p0, p1 in zip(np.r_[a, cuts], np.r_[cuts, b], strict=True):
+                    lo, hi = max(p0 - 1, 0), min(p1 + 1, len(ring))
+                    o = np.full(hi - lo, off[p0])
+                    o[p0 - lo : p0 - lo + (p1 - p0)] = off[p0:p1]
+                    o[-1] = off[p1 - 1] if hi > p1 else o[-1]
+                    if hi - lo >= 2:
+                        out.append(np.round(ring[lo:hi] + o[:, None] * n[lo:hi], 4))
     return out
 
 
