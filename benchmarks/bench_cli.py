@@ -3,6 +3,7 @@
     python benchmarks/bench_cli.py                      # 1e6-point grid of `paper`, no tool paths
     python benchmarks/bench_cli.py --toolpaths          # the same with tool paths (and the simulation)
     python benchmarks/bench_cli.py --workers 1,2 --repeat 2 --points 1e6
+    python benchmarks/bench_cli.py --scattered --points 1e5   # a scattered scan
 
 For each ``--workers`` value it prints the wall time of the whole command, the stage times the
 manifest records, and the peak memory: the largest single process (``ru_maxrss`` of the descendants)
@@ -27,8 +28,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def cloud(n: int, folder: Path) -> Path:
-    """A square grid of the `paper` workpiece with about ``n`` points (3.5 µm noise), cached."""
+def cloud(n: int, folder: Path, scattered: bool = False) -> Path:
+    """A square grid of the `paper` workpiece with about ``n`` points (3.5 µm noise), or ``n``
+    scattered points, cached."""
     import math
 
     import numpy as np
@@ -36,7 +38,10 @@ def cloud(n: int, folder: Path) -> Path:
     from freeseg_cad.workpieces import sample_points, workpiece
 
     m = int(round(math.sqrt(n)))
-    path = folder / f"paper_{m}x{m}.txt"
+    path = folder / (f"paper_scattered_{n}.txt" if scattered else f"paper_{m}x{m}.txt")
+    if scattered and not path.exists():
+        pts = sample_points(workpiece("paper"), scattered=True, n_points=n, noise_mm=0.0035, seed=1)
+        np.savetxt(path, pts, fmt="%.6f", header="x y z", comments="")
     if not path.exists():
         pts = sample_points(workpiece("paper"), pitch_mm=100.0 / (m - 1), noise_mm=0.0035, seed=1)
         np.savetxt(path, pts, fmt="%.6f", header="x y z", comments="")
@@ -104,11 +109,12 @@ def main() -> None:
     ap.add_argument("--workers", default="1,auto")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--toolpaths", action="store_true")
+    ap.add_argument("--scattered", action="store_true", help="scattered points instead of a grid")
     ap.add_argument("--workdir", default=None, help="where the cloud is cached (default: a temporary folder)")
     a = ap.parse_args()
     work = Path(a.workdir or tempfile.mkdtemp(prefix="bench-cli-"))
     work.mkdir(parents=True, exist_ok=True)
-    path = cloud(int(a.points), work)
+    path = cloud(int(a.points), work, a.scattered)
     print(f"cloud {path.name}; load average {os.getloadavg()[0]:.2f}; tool paths {a.toolpaths}")
     for w in a.workers.split(","):
         for i in range(a.repeat):

@@ -57,7 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version="freeseg_cad " + _version())
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
     sub.required = True
+    _add_workpiece(sub)
+    _add_segment(sub)
+    _add_outdir_commands(sub)
+    return p
 
+
+def _add_workpiece(sub) -> None:
     w = sub.add_parser("workpiece", help="write a parametric test surface as a CMM-style cloud")
     w.add_argument("name", help="peaks, saddle, bumps or paper")
     w.add_argument("-o", "--output", required=True, metavar="CLOUD.txt", help="cloud file to write (x y z)")
@@ -106,6 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--truth", metavar="TRUTH.npz", help="also write exact x, y, K, H, k1, k2, cls per point")
     w.add_argument("--verbose", action="store_true")
 
+
+def _add_segment(sub) -> None:
     s = sub.add_parser("segment", help="segment a cloud into machining regions and write OUTDIR")
     s.add_argument("cloud", help="x y z text (.txt/.xyz/.csv), .ply or .npy")
     s.add_argument("-o", "--output", required=True, metavar="OUTDIR")
@@ -167,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")
     s.add_argument("--verbose", action="store_true", help="tracebacks of internal failures")
 
+
+def _add_outdir_commands(sub) -> None:
+    """``report``, ``check`` and ``verify``: commands on a written OUTDIR."""
     r = sub.add_parser("report", help="rebuild report.html and plots/ of an OUTDIR")
     r.add_argument("outdir")
     r.add_argument("--verbose", action="store_true")
@@ -198,7 +209,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="where the programs are simulated (as for segment)",
     )
     v.add_argument("--verbose", action="store_true")
-    return p
 
 
 def _version() -> str:

@@ -455,7 +455,7 @@ def segment(
         "work_offset": work_offset,
     }
     from .fit import fit_notices
-    from .regions import segmentation_notices
+    from .region_checks import segmentation_notices
 
     notices = (
         tuple(ol.notices if ol is not None else ())

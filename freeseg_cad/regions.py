@@ -62,6 +62,7 @@ from .boundary import Partition, partition, refined_sites, region_components, vo
 from .cluster import cluster_kinds
 from .constants import KINDS
 from .locate import Locator
+from .region_merge import absorb_small
 from .surface import BSplineSurface
 
 __all__ = [
@@ -327,100 +328,6 @@ def _check_inputs(surface, uv, kinds, k1):
     return uv, kinds.astype(np.int8), k1
 
 
-def _absorb_small(
-    graph,
-    comp,
-    comp_kind,
-    point_site,
-    point_kind,
-    kpos,
-    *,
-    min_points,
-    min_area,
-    harmless_area,
-    gentle_k,
-    radius_ratio=1.25,
-    max_purity=0.9,
-    cell_area=None,
-):
-    """Merge regions that hold almost nothing into a neighbour (refined mode).
-
-    Two kinds of candidates, smallest first, a few at a time (merges change the neighbours):
-
-    - *tiny*: fewer than ``min_points`` points or a uv area under ``min_area``; merged into the
-      neighbour with the longest shared boundary, one of the same kind first;
-    - *harmless*: a uv area under ``harmless_area``, gently curved (its largest concave curvature
-      at most ``gentle_k``), impure (under ``max_purity`` of its points of its kind) and next to a
-      neighbour whose minimum concave radius would shrink by ``radius_ratio`` at most: merging
-      then asks no (much) smaller tool of anyone. Specks of a kind flickering on measurement
-      noise (where the curvatures are small: near parabolic lines and planar areas) disappear;
-      small sharply curved features (a pit) and small clean patches (the lobes round a saddle)
-      stay regions. Into such a neighbour of the same kind first, then the longest shared
-      boundary.
-
-    ``cell_area`` (s,) overrides the cells' areas (with an outline: the part of each cell inside it).
-    Returns the new component labels (0..r-1), their kinds and the number of merges.
-    """
-    comp = comp.copy()
-    cell_area = graph.cell_areas() if cell_area is None else cell_area
-    pts_per_site = np.bincount(point_site, minlength=graph.n_sites)
-    site_k = np.zeros(graph.n_sites)
-    # points whose own kind is their site's: the purity of a component, as labels change
-    site_kind = comp_kind[comp]
-    own_per_site = np.bincount(point_site, point_kind == site_kind[point_site], minlength=graph.n_sites)
-    np.maximum.at(site_k, point_site, kpos)
-    ridges = graph.adjacency()
-    rlen = graph.ridge_lengths()[graph.ridge_sites[:, 1] >= 0]
-    kind = dict(enumerate(comp_kind.tolist()))
-    merged = 0
-    while True:
-        labels, comp = np.unique(comp, return_inverse=True)
-        ncomp = len(labels)
-        kinds_now = np.array([kind[int(lab)] for lab in labels])
-        if ncomp <= 1:
-            return comp, kinds_now, merged
-        area = np.bincount(comp, cell_area, minlength=ncomp)
-        pts = np.bincount(comp, pts_per_site, minlength=ncomp)
-        kmax = np.zeros(ncomp)
-        np.maximum.at(kmax, comp, site_k)
-        tiny = (pts < min_points) | (area < min_area)
-        own = np.bincount(comp, own_per_site, minlength=ncomp)
-        purity = np.where(pts > 0, own / np.maximum(pts, 1), 1.0)
-        small = (area < harmless_area) & (kmax <= gentle_k) & (purity < max_purity)
-        cand = np.flatnonzero(tiny | small)
-        if len(cand) == 0:
-            return comp, kinds_now, merged
-        a, b = comp[ridges[:, 0]], comp[ridges[:, 1]]
-        cross = a != b
-        a, b, ln = a[cross], b[cross], rlen[cross]
-        order = cand[np.lexsort((cand, area[cand]))]
-        done: set[int] = set()
-        changed = False
-        for c in order.tolist():
-            if c in done:
-                continue
-            sel_a, sel_b = a == c, b == c
-            nb = np.concatenate([b[sel_a], a[sel_b]])
-            if len(nb) == 0 or done.intersection(nb.tolist()):
-                continue
-            shared = np.bincount(nb, np.concatenate([ln[sel_a], ln[sel_b]]), minlength=ncomp)
-            pool = np.flatnonzero(shared > 0)
-            if not tiny[c]:
-                pool = pool[kmax[pool] * radius_ratio >= kmax[c]]
-                if len(pool) == 0:
-                    continue
-            same = pool[kinds_now[pool] == kinds_now[c]]
-            pool = same if len(same) else pool
-            target = int(pool[np.argmax(shared[pool])])
-            comp[comp == c] = target
-            done.update((c, target))
-            merged += 1
-            changed = True
-        if not changed:
-            return comp, kinds_now, merged
-        kind = {i: int(kinds_now[i]) for i in range(ncomp)}
-
-
 @dataclass(frozen=True)
 class _Layout:
     """The regions of a partition in their stable order (kind, then centroid v, then u)."""
@@ -471,7 +378,7 @@ def _components(graph, skind, point_site, kinds, k1, domain, *, boundary: str, o
     comp = region_components(graph.n_sites, graph.adjacency(), skind)
     comp_kind = np.zeros(comp.max() + 1, np.int64)
     comp_kind[comp] = skind
-    return _absorb_small(
+    return absorb_small(
         graph,
         comp,
         comp_kind,
@@ -600,6 +507,33 @@ def _regions_of(lay: _Layout, areas, point_region, kinds, k1) -> tuple[tuple, np
     return regions, good
 
 
+def _layout(uv, kinds, k1, domain, cs, *, boundary, spacing_mm, outline, opts, timings):
+    """Sites, their Voronoi graph, the regions as components of same-kind cells, ordered and clipped
+    to the outline: (graph, layout, locator or None, parent loops or None, point sites, merged)."""
+    t = time.perf_counter()
+    sites, site_kind_in = _sites_for(uv, kinds, domain, cs, boundary=boundary, spacing_mm=spacing_mm)
+    timings["sites"] = time.perf_counter() - t
+    t = time.perf_counter()
+    graph = voronoi_graph(sites, domain)
+    skind = np.zeros(graph.n_sites, np.int64)
+    skind[graph.site_cell] = site_kind_in  # duplicates: the last one's kind (they coincide)
+    locator0 = Locator(graph.sites_uv, np.arange(graph.n_sites))
+    point_site = locator0(uv)
+    timings["locate"] = time.perf_counter() - t
+    t = time.perf_counter()
+    clip = outline is not None and not _is_box(outline, domain)
+    opts = dict(opts, outline=outline if clip else None)
+    comp, comp_kind, merged = _components(
+        graph, skind, point_site, kinds, k1, domain, boundary=boundary, opts=opts
+    )
+    lay = _ordered(graph, comp, comp_kind)
+    loc, parent_loops = None, None
+    if clip:
+        lay, loc, parent_loops = _clipped(lay, outline, graph.sites_uv)
+    timings["boundary"] = time.perf_counter() - t
+    return graph, lay, loc, parent_loops, point_site, merged
+
+
 def partition_surface(
     surface: BSplineSurface,
     uv,
@@ -650,7 +584,8 @@ def partition_surface(
         Refined mode: gently curved (minimum concave radius at least
         :data:`GENTLE_RADIUS_FACTOR` times the longer domain side, or none), impure (purity under
         0.9) regions under this share of the domain's (u, v) area are merged into a neighbour whose
-        minimum concave radius shrinks by 20 % at most (see :func:`_absorb_small`). 0 turns it off.
+        minimum concave radius shrinks by 20 % at most
+        (:func:`freeseg_cad.region_merge.absorb_small`). 0 turns it off.
     outline : freeseg_cad.outline.Outline, optional
         The part's outline: the regions are clipped to it (:func:`freeseg_cad.clip.clip_partition`;
         a region it cuts in pieces becomes one region per piece) and tile it. None: the regions
@@ -691,34 +626,24 @@ def partition_surface(
     )
     timings["cluster"] = time.perf_counter() - t
 
-    t = time.perf_counter()
     say(f"segmentation: {boundary} Voronoi boundaries")
-    sites, site_kind_in = _sites_for(uv, kinds, domain, cs, boundary=boundary, spacing_mm=spacing_mm)
-    timings["sites"] = time.perf_counter() - t
-    t = time.perf_counter()
-    graph = voronoi_graph(sites, domain)
-    skind = np.zeros(graph.n_sites, np.int64)
-    skind[graph.site_cell] = site_kind_in  # duplicates: the last one's kind (they coincide)
-    locator0 = Locator(graph.sites_uv, np.arange(graph.n_sites))
-    point_site = locator0(uv)
-    timings["locate"] = time.perf_counter() - t
-    t = time.perf_counter()
-    clip = outline is not None and not _is_box(outline, domain)
-    opts = {
-        "min_region_points": min_region_points,
-        "min_region_share": min_region_share,
-        "harmless_share": harmless_share,
-        "outline": outline if clip else None,
-    }
-    comp, comp_kind, merged = _components(
-        graph, skind, point_site, kinds, k1, domain, boundary=boundary, opts=opts
+    graph, lay, loc, parent_loops, point_site, merged = _layout(
+        uv,
+        kinds,
+        k1,
+        domain,
+        cs,
+        boundary=boundary,
+        spacing_mm=spacing_mm,
+        outline=outline,
+        opts={
+            "min_region_points": min_region_points,
+            "min_region_share": min_region_share,
+            "harmless_share": harmless_share,
+        },
+        timings=timings,
     )
-    lay = _ordered(graph, comp, comp_kind)
-    loc, parent_loops = None, None
-    if clip:
-        lay, loc, parent_loops = _clipped(lay, outline, graph.sites_uv)
-    timings["boundary"] = time.perf_counter() - t
-
+    clip = loc is not None
     t = time.perf_counter()
     areas, total = partition_areas(surface, lay.part)
     if clip:
@@ -749,52 +674,6 @@ def partition_surface(
         parent_loops=parent_loops,
         locator_=loc,
     )
-
-
-#: A region whose points are less of its kind than this gets a ``low_purity`` warning.
-LOW_PURITY = 0.8
-#: Regions under this share of the part's area are "small" ...
-SMALL_REGION_SHARE = 0.01
-#: ... and more than this many of them, being most of the regions, get a ``many_small_regions`` warning.
-MANY_SMALL_REGIONS = 20
-
-
-def segmentation_notices(seg: Segmentation) -> list:
-    """The manifest's warnings about a segmentation (:class:`freeseg_cad.notices.Notice`).
-
-    - ``low_purity`` (per region): under :data:`LOW_PURITY` of the region's points are of its kind;
-    - ``many_small_regions``: more than :data:`MANY_SMALL_REGIONS` regions, most of them, under
-      :data:`SMALL_REGION_SHARE` of the part's area.
-    """
-    from .notices import Notice
-
-    out = []
-    for r in seg.regions:
-        if r.points >= 10 and r.purity < LOW_PURITY:
-            out.append(
-                Notice(
-                    "low_purity",
-                    f"only {r.purity:.0%} of the region's {r.points} points are {r.kind}: its tool and "
-                    f"step-over are chosen for a {r.kind} area and the rest is machined the same way; check "
-                    "its finish in the simulation, or measure the part more densely there",
-                    r.id,
-                )
-            )
-    small = [r for r in seg.regions if r.area_mm2 < SMALL_REGION_SHARE * seg.parent_area_mm2]
-    if len(small) > MANY_SMALL_REGIONS and len(small) > 0.5 * len(seg.regions):
-        out.append(
-            Notice(
-                "many_small_regions",
-                f"{len(small)} of the {len(seg.regions)} regions are each under "
-                f"{SMALL_REGION_SHARE:.0%} of the part: the kinds change at a scale near the measuring "
-                "noise or the sampling (often noisy or sparse data); each region costs a program, links "
-                "and retracts: check the fit's warnings, measure the part more densely or with less "
-                "noise, or fix a heavier --smoothing (one weight everywhere, no local adaptation: sharp "
-                "features flatten too); with --boundary paper, use --boundary refined (the default) or "
-                "fewer --clusters N",
-            )
-        )
-    return out
 
 
 def build_faces(surface: BSplineSurface, segmentation: Segmentation, *, check: bool | str = True):

@@ -522,8 +522,6 @@ def plan_cam(
     ValueError
         ``locate`` returns something other than (n,) region indices.
     """
-    from ..executor import InlineExecutor
-
     say = progress or (lambda s: None)
     t_start = time.perf_counter()
     lib, mach, h, regions = check_request(tools, machine, scallop_mm, choice, regions, work_zero, work_offset)
@@ -548,26 +546,8 @@ def plan_cam(
     )
     whole_tool = whole_tool_of(ctx)
     chosen, options = _choose(ctx, whole_tool)
-    whole_c = best_per_tool(
-        ctx.an,
-        GridIn(ctx.an, None),
-        ctx.an.inside,
-        [whole_tool],
-        [0.0, 90.0],
-        ctx.st,
-        contour_mm=contour_length(ctx.part),
-    )[whole_tool.id]
+    whole_c = _whole_choice(ctx, whole_tool, outline)
     rests, notes = _rests(ctx, chosen)
-    maps = rest_maps(
-        ctx.surface,
-        ctx.an,
-        ctx.an.inside,
-        InShape(ctx.an.domain, outline),
-        whole_tool.radius_mm,
-        threshold_mm=h,
-    )
-    if maps:  # the single raster is not tightened around spots its ball cannot reach either
-        whole_c = _respace(ctx, ctx.an.inside, whole_c, zone_cells(maps, ctx.an))
     for r, c in zip(regions, chosen, strict=True):
         say(
             f"cam: {r.id} {r.kind}: {c.tool.id} raster {c.angle_deg:g} deg, "
@@ -589,6 +569,49 @@ def plan_cam(
         return CamPlan(
             plans, whole, None, lib, mach, h, _machining(ctx, TOL.mesh * h, None), tuple(notes), {}, info
         )
+    return _plan_with_paths(
+        ctx,
+        (chosen, options, rests, whole_c, whole_tool, whole_cam),
+        notes,
+        info,
+        executor=executor,
+        baselines=baselines,
+        never_slower=never_slower,
+        say=say,
+    )
+
+
+def _whole_choice(ctx: Context, whole_tool: Tool, outline):
+    """The single raster's choice: the whole-surface tool's best angle and step-over, tightened
+    around the spots its ball cannot reach."""
+    whole_c = best_per_tool(
+        ctx.an,
+        GridIn(ctx.an, None),
+        ctx.an.inside,
+        [whole_tool],
+        [0.0, 90.0],
+        ctx.st,
+        contour_mm=contour_length(ctx.part),
+    )[whole_tool.id]
+    maps = rest_maps(
+        ctx.surface,
+        ctx.an,
+        ctx.an.inside,
+        InShape(ctx.an.domain, outline),
+        whole_tool.radius_mm,
+        threshold_mm=ctx.h,
+    )
+    if maps:  # the single raster is not tightened around spots its ball cannot reach either
+        whole_c = _respace(ctx, ctx.an.inside, whole_c, zone_cells(maps, ctx.an))
+    return whole_c
+
+
+def _plan_with_paths(ctx: Context, chosen_all, notes, info, *, executor, baselines, never_slower, say):
+    """The tool paths of a plan (:func:`plan_cam` with ``toolpaths``): the region programs, the
+    baselines, their comparison."""
+    from ..executor import InlineExecutor
+
+    chosen, options, rests, whole_c, whole_tool, whole_cam = chosen_all
     t0 = time.perf_counter()
     plans, whole_res, comp, progs, more = _with_paths(
         ctx,
@@ -615,8 +638,18 @@ def plan_cam(
         "whole", "whole", whole_tool, whole_cam, whole_res.figures, whole_c.estimate_s, whole_res.program
     )
     notes += _faster_notices(comp)
+    h = ctx.h
     return CamPlan(
-        plans, whole, comp, lib, mach, h, _machining(ctx, TOL.mesh * h, comp), tuple(notes), progs, info
+        plans,
+        whole,
+        comp,
+        ctx.lib,
+        ctx.mach,
+        h,
+        _machining(ctx, TOL.mesh * h, comp),
+        tuple(notes),
+        progs,
+        info,
     )
 
 
