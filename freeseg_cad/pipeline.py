@@ -342,6 +342,31 @@ def _check_options(boundary, clusters, scallop_mm, work_zero="cloud", work_offse
     return clusters
 
 
+def _early_step(ex, surface, seg, *, solid: bool, work_zero: str) -> dict:
+    """On a pool, the faces' STEP translation started beside the CAM plan (in the cloud's frame
+    only: another program zero is known after the plan)."""
+    from .executor import InlineExecutor
+
+    if isinstance(ex, InlineExecutor) or work_zero != "cloud":
+        return {}
+    from .export import submit_step_texts
+
+    return {"step": (solid, submit_step_texts(ex, surface, seg, solid=solid))}
+
+
+def _notices(ol, fit_result, seg, cam, *, allowance_mm: float) -> tuple:
+    """The manifest's warnings of the stages, in stage order: outline, fit, segmentation, CAM."""
+    from .fit import fit_notices
+    from .region_checks import segmentation_notices
+
+    return (
+        tuple(ol.notices if ol is not None else ())
+        + tuple(fit_notices(fit_result, allowance_mm=allowance_mm))
+        + tuple(segmentation_notices(seg))
+        + tuple(getattr(cam, "notices", ()))
+    )
+
+
 def segment(
     cloud,
     *,
@@ -422,11 +447,7 @@ def segment(
     )
     t["segment"] = time.perf_counter() - t0
     progress(f"{len(seg.regions)} regions ({boundary} boundaries)")
-    pending = {}
-    if not isinstance(ex, InlineExecutor) and work_zero == "cloud":  # STEP beside the CAM plan
-        from .export import submit_step_texts
-
-        pending["step"] = (solid, submit_step_texts(ex, res.fit.surface, seg, solid=solid))
+    pending = _early_step(ex, res.fit.surface, seg, solid=solid, work_zero=work_zero)
     t0 = time.perf_counter()
     cam = plan(
         res.fit,
@@ -454,15 +475,7 @@ def segment(
         "work_zero": work_zero,
         "work_offset": work_offset,
     }
-    from .fit import fit_notices
-    from .region_checks import segmentation_notices
-
-    notices = (
-        tuple(ol.notices if ol is not None else ())
-        + tuple(fit_notices(res.fit, allowance_mm=tool_lib.depth_of_cut_mm))
-        + tuple(segmentation_notices(seg))
-        + tuple(getattr(cam, "notices", ()))
-    )
+    notices = _notices(ol, res.fit, seg, cam, allowance_mm=tool_lib.depth_of_cut_mm)
     return SegmentationResult(
         res.cloud, res.fit, res.curvature, res.kinds, res.planar_k, seg, cam, opts, t, notices, pending
     )

@@ -6,6 +6,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -121,8 +122,9 @@ def _comparable(outdir: Path) -> dict:
         if not p.is_file() or rel == "manifest.json" or rel.startswith("plots/") or rel == "report.html":
             continue
         text = p.read_bytes()
-        if p.suffix == ".step":
-            text = text[text.index(b"\nDATA;") :]
+        if p.suffix == ".step":  # the DATA section, entities unwrapped (the writer's line breaks
+            # depend on its state in the process: one entity may be wrapped in one run, not another)
+            text = re.sub(rb"\n[ \t]+", b"", text[text.index(b"\nDATA;") :])
         if p.suffix == ".dxf":  # the drawing, not its header (creation time, random GUIDs)
             i = text.index(b"\nENTITIES\r\n" if b"\r\n" in text else b"\nENTITIES\n")
             text = text[i : text.index(b"ENDSEC", i)]

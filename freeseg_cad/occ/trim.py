@@ -214,14 +214,9 @@ def build_trimmed_faces(
     TrimError
         OpenCascade failed to build an edge, a 3D curve or a face, or a face is not valid.
     """
-    from OCP.BRep import BRep_Builder, BRep_Tool
-    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakeVertex
-    from OCP.BRepCheck import BRepCheck_Analyzer
-    from OCP.Geom2d import Geom2d_Line
-    from OCP.GeomAdaptor import GeomAdaptor_Surface
-    from OCP.gp import gp_Dir2d, gp_Pnt, gp_Pnt2d
-    from OCP.TopLoc import TopLoc_Location
-    from OCP.TopoDS import TopoDS_Face, TopoDS_Wire
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakeVertex
+    from OCP.gp import gp_Pnt
 
     V = np.asarray(vertices_uv, float)
     E = np.asarray(edges, np.int64)
@@ -245,61 +240,18 @@ def build_trimmed_faces(
             for loop in region_loops:
                 for ref in np.asarray(loop).tolist():
                     users[ref if ref >= 0 else ~ref].append(r)
-        occ_edges = []
         builder = BRep_Builder()
-        max_dev = 0.0
         if progress is not None:
             progress(f"trimming: {len(E)} edges, {len(loops)} faces")
-        adaptors: dict[int, object] = {}
-        for k, (a, b) in enumerate(E):
-            pa, pb = V[a], V[b]
-            d = pb - pa
-            length = float(np.hypot(d[0], d[1]))
-            if not length > 0:
-                raise TrimError(f"edge {k} has zero length in the parameter domain")
-            on = sorted(set(users[k])) or [None]
-            surfs = [geom if r is None else region_geom[r] for r in on]
-            line = Geom2d_Line(gp_Pnt2d(float(pa[0]), float(pa[1])), gp_Dir2d(float(d[0]), float(d[1])))
-            me = BRepBuilderAPI_MakeEdge(line, surfs[0], verts[a], verts[b], 0.0, length)
-            if not me.IsDone():
-                raise TrimError(f"OpenCascade could not make edge {k} (error {me.Error()})")
-            edge = me.Edge()
-            key = -1 if on[0] is None else on[0]
-            if key not in adaptors:
-                adaptors[key] = GeomAdaptor_Surface(surfs[0])
-            dev = _build_curve3d(edge, surfs[0], adaptors[key], length, tol_mm)
-            if dev > tol_mm:  # pragma: no cover - not seen with the 10x margin; kept valid anyway
-                builder.UpdateEdge(edge, 1.1 * dev)
-                for vx in (verts[a], verts[b]):
-                    builder.UpdateVertex(vx, max(BRep_Tool.Tolerance_s(vx), 1.1 * dev))
-            for other in surfs[1:]:
-                if other is not surfs[0]:
-                    builder.UpdateEdge(edge, line, other, TopLoc_Location(), BRep_Tool.Tolerance_s(edge))
-            max_dev = max(max_dev, dev)
-            occ_edges.append(edge)
+        occ_edges, max_dev = _edges(V, E, verts, users, geom, region_geom, builder, tol_mm)
         if parent_loops is not None:
             parent = _parent_on_outline(
                 geom, E, V, occ_edges, parent_loops, users, region_geom, tol_mm, check
             )
-        faces = []
-        for r, region_loops in enumerate(loops):
-            face = TopoDS_Face()
-            builder.MakeFace(face, region_geom[r], tol_mm)
-            for loop in region_loops:
-                wire = TopoDS_Wire()
-                builder.MakeWire(wire)
-                for ref in np.asarray(loop).tolist():
-                    builder.Add(wire, occ_edges[ref] if ref >= 0 else occ_edges[~ref].Reversed())
-                wire.Closed(True)
-                builder.Add(face, wire)
-            if check == "full":
-                if not BRepCheck_Analyzer(face).IsValid():
-                    raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck)")
-            elif check:
-                fault = _face_fault(face)
-                if fault:
-                    raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck: {fault})")
-            faces.append(face)
+        faces = [
+            _region_face(builder, region_geom[r], region_loops, occ_edges, tol_mm, check, r)
+            for r, region_loops in enumerate(loops)
+        ]
         if areas:
             face_areas = np.array([face_area(f) for f in faces])
             parent_area = face_area(parent)
@@ -310,6 +262,72 @@ def build_trimmed_faces(
     except Exception as exc:  # OCP raises Standard_Failure subclasses and RuntimeError
         raise TrimError(f"OpenCascade failed while trimming the surface: {exc}") from exc
     return TrimmedFaces(tuple(faces), parent, face_areas, float(parent_area), float(max_dev))
+
+
+def _edges(V, E, verts, users, geom, region_geom, builder, tol_mm) -> tuple[list, float]:
+    """One OpenCascade edge per partition edge: its pcurve (a line in uv) on every face that uses
+    it, its 3D curve built on the first (:func:`_build_curve3d`); (edges, largest deviation mm)."""
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge
+    from OCP.Geom2d import Geom2d_Line
+    from OCP.GeomAdaptor import GeomAdaptor_Surface
+    from OCP.gp import gp_Dir2d, gp_Pnt2d
+    from OCP.TopLoc import TopLoc_Location
+
+    occ_edges = []
+    max_dev = 0.0
+    adaptors: dict[int, object] = {}
+    for k, (a, b) in enumerate(E):
+        pa, pb = V[a], V[b]
+        d = pb - pa
+        length = float(np.hypot(d[0], d[1]))
+        if not length > 0:
+            raise TrimError(f"edge {k} has zero length in the parameter domain")
+        on = sorted(set(users[k])) or [None]
+        surfs = [geom if r is None else region_geom[r] for r in on]
+        line = Geom2d_Line(gp_Pnt2d(float(pa[0]), float(pa[1])), gp_Dir2d(float(d[0]), float(d[1])))
+        me = BRepBuilderAPI_MakeEdge(line, surfs[0], verts[a], verts[b], 0.0, length)
+        if not me.IsDone():
+            raise TrimError(f"OpenCascade could not make edge {k} (error {me.Error()})")
+        edge = me.Edge()
+        key = -1 if on[0] is None else on[0]
+        if key not in adaptors:
+            adaptors[key] = GeomAdaptor_Surface(surfs[0])
+        dev = _build_curve3d(edge, surfs[0], adaptors[key], length, tol_mm)
+        if dev > tol_mm:  # pragma: no cover - not seen with the 10x margin; kept valid anyway
+            builder.UpdateEdge(edge, 1.1 * dev)
+            for vx in (verts[a], verts[b]):
+                builder.UpdateVertex(vx, max(BRep_Tool.Tolerance_s(vx), 1.1 * dev))
+        for other in surfs[1:]:
+            if other is not surfs[0]:
+                builder.UpdateEdge(edge, line, other, TopLoc_Location(), BRep_Tool.Tolerance_s(edge))
+        max_dev = max(max_dev, dev)
+        occ_edges.append(edge)
+    return occ_edges, max_dev
+
+
+def _region_face(builder, surface, region_loops, occ_edges, tol_mm, check, r: int):
+    """Region ``r``'s face on ``surface`` from its loops of signed edge references, checked."""
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.TopoDS import TopoDS_Face, TopoDS_Wire
+
+    face = TopoDS_Face()
+    builder.MakeFace(face, surface, tol_mm)
+    for loop in region_loops:
+        wire = TopoDS_Wire()
+        builder.MakeWire(wire)
+        for ref in np.asarray(loop).tolist():
+            builder.Add(wire, occ_edges[ref] if ref >= 0 else occ_edges[~ref].Reversed())
+        wire.Closed(True)
+        builder.Add(face, wire)
+    if check == "full":
+        if not BRepCheck_Analyzer(face).IsValid():
+            raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck)")
+    elif check:
+        fault = _face_fault(face)
+        if fault:
+            raise TrimError(f"the trimmed face of region {r} is not valid (BRepCheck: {fault})")
+    return face
 
 
 def _parent_on_outline(geom, E, V, occ_edges, parent_loops, users, region_geom, tol_mm, check):
