@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from freeseg_cad.verify.zmap import Grid, capsule_pieces, chain_pieces, envelope, min_clearance
@@ -90,6 +90,7 @@ _coord = st.floats(2.0, 8.0, allow_nan=False)
     st.floats(0.3, 2.5),
     st.booleans(),
 )
+@example([(2.0, 2.0, 0.0), (2.0, 3.0, 0.0), (3.0, 2.0, 0.0)], 1.0, False)  # nodes exactly on the rim
 def test_chain_equals_the_union_of_its_capsules(points, radius, vertical):
     """Cylinders plus the balls at the ends and on the bends (only where a ball can be lowest) give
     exactly the minimum over every move's own capsule: also with vertical and repeated points."""
@@ -100,8 +101,17 @@ def test_chain_equals_the_union_of_its_capsules(points, radius, vertical):
     r = np.full(len(tips) - 1, radius)
     chain = _full(g, envelope(g, chain_pieces(tips, r)))
     union = _full(g, envelope(g, capsule_pieces(tips[:-1], tips[1:], r)))
-    assert (np.isfinite(chain) == np.isfinite(union)).all()
-    fin = np.isfinite(union)
+    # off the footprint's rim (where sqrt(R^2 - d^2) turns rounding into 1e-8 and a node exactly
+    # at distance R may fall either side): the same nodes covered and the same heights
+    X, Y = np.meshgrid(g.xs, g.ys)
+    q = np.column_stack([X.ravel(), Y.ravel()])
+    a, b = tips[:-1, :2], tips[1:, :2]
+    ab = b - a
+    t = np.clip(((q[:, None] - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
+    dist = np.linalg.norm(q[:, None] - (a + t[..., None] * ab), axis=-1).min(axis=1).reshape(X.shape)
+    off_rim = np.abs(dist - radius) > 1e-6
+    assert (np.isfinite(chain) == np.isfinite(union))[off_rim].all()
+    fin = np.isfinite(union) & off_rim
     assert np.abs(chain[fin] - union[fin]).max(initial=0.0) < 1e-9
 
 
