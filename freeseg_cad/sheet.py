@@ -118,10 +118,6 @@ def _num(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def _order(man: Manifest) -> list[str]:
-    return man.region_order()
-
-
 def _tool_changes(man: Manifest, order: list[str]) -> dict[str, int]:
     """1 for a program that starts with a tool change (another tool than the program before it, the
     first program's load included), 0 otherwise, by region id."""
@@ -212,7 +208,7 @@ def _row(man: Manifest, r: RegionRecord, order: list[str], changes: dict, job: d
 
 def sheet_rows(manifest: Manifest) -> list[dict]:
     """The sheet's rows, in region order: every column of :func:`sheet_columns` (and possibly more)."""
-    order = _order(manifest)
+    order = manifest.region_order()
     changes = _tool_changes(manifest, order)
     job = _job(manifest)
     return [_row(manifest, r, order, changes, job) for r in manifest.regions]
