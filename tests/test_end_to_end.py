@@ -99,6 +99,34 @@ def test_the_project_checker_passes_it(small_run):
         assert name in msg, msg
 
 
+def test_every_cam_key_of_the_manifest_is_a_step_attribute(small_run):
+    """Read with OpenCascade's XCAF reader, each region file and its assembly component carry every scalar
+    key of the manifest's ``cam``, numbers as numbers equal to the manifest's, and ``null`` as the text
+    ``"None"`` (STEP has no null), the way a CAM system's attribute list reads them."""
+    import math
+
+    from freeseg_cad.occ.step import read_step_metadata
+
+    _, _, out = small_run
+    m = json.loads((out / "manifest.json").read_text())
+    assembly = read_step_metadata(out / "assembly.step").attributes_by_name
+    nulls = 0
+    for reg in m["regions"]:
+        want = {"region_id": reg["id"], "kind": reg["kind"], **reg["cam"]}
+        for got in (read_step_metadata(out / reg["step"]).attributes, assembly[reg["id"]]):
+            for k, v in want.items():
+                if isinstance(v, (list, dict)):
+                    continue
+                assert k in got, (reg["id"], k)
+                if isinstance(v, (int, float)) and not isinstance(v, bool):
+                    assert isinstance(got[k], (int, float)), (reg["id"], k, got[k])
+                    assert math.isclose(got[k], v, rel_tol=1e-12, abs_tol=1e-12), (reg["id"], k)
+                else:
+                    assert str(got[k]) == str(v), (reg["id"], k, got[k], v)
+        nulls += sum(v is None for v in reg["cam"].values())
+    assert nulls > 0  # the part has regions with no rest ball: the null case is exercised
+
+
 def test_classification_of_the_shipped_paper_sample(tmp_path):
     """The 100 mm sample at 1 mm pitch: the issue's accuracy figures, judged by the checker."""
     out = tmp_path / "paper"

@@ -368,9 +368,11 @@ def test_region_attributes_types_and_omissions():
         "flutes",
         "tool_number",
         "spindle_rpm",
+        "rest_ball_radius_mm",
         "points",
         "climb",
     ]
+    assert a["rest_ball_radius_mm"] == "None" and "baselines" not in a
     assert a["flutes"] == 2 and type(a["flutes"]) is int and type(a["tool_number"]) is int
     assert type(a["tool_diameter_mm"]) is float and type(a["spindle_rpm"]) is float and a["climb"] == 1
     assert region_attributes("R01", "convex") == {"region_id": "R01", "kind": "convex"}

@@ -2,7 +2,7 @@
 
 - :class:`RegionCam`: a region's finishing parameters, the manifest's ``regions[].cam`` (the required
   keys first, then the rest areas, then the extras: docs/format.md); also the STEP attributes (``None``
-  values are JSON ``null``: leave them out of STEP).
+  values are JSON ``null``, and the text ``"None"`` in STEP).
 - :class:`ToolpathFigures`: a program's lengths and times, ``regions[].toolpath``.
 - :class:`ProgramSummary`, :class:`Baseline`, :class:`Comparison`: ``comparison`` with its
   ``whole`` (the single raster), ``segmented``, reductions, ``baselines`` and ``time_reduction_vs``.

@@ -69,8 +69,10 @@ def region_attributes(region_id: str, kind: str, cam: Mapping[str, object] | Non
     * str, int and float values are kept as they are (numpy scalars too);
     * a key of :data:`INTEGER_KEYS` holding an integral float becomes an int;
     * a bool becomes the int 0 or 1;
-    * ``None`` (a value that does not apply, JSON ``null``) and non-scalars (lists, dicts) are left
-      out: STEP has no null, and the manifest keeps them.
+    * ``None`` (a value that does not apply, JSON ``null``) becomes the text ``"None"``: STEP has no
+      null, and every ``cam`` key is present on the product, so a reader sees that the key applies
+      to the region and has no value (the manifest keeps ``null``);
+    * non-scalars (lists, dicts) are left out (the manifest keeps them).
 
     Parameters
     ----------
@@ -94,8 +96,8 @@ def region_attributes(region_id: str, kind: str, cam: Mapping[str, object] | Non
     out: dict[str, str | int | float] = {"region_id": str(region_id), "kind": str(kind)}
     for key, value in (cam or {}).items():
         if value is None:
-            continue
-        if isinstance(value, bool):
+            out[key] = "None"
+        elif isinstance(value, bool):
             out[key] = int(value)
         elif isinstance(value, str):
             out[key] = value
