@@ -177,3 +177,48 @@ def test_the_strip_above_a_boundary_on_a_slope_is_finished_by_the_contact_contou
 
 def test_without_contact_contours_the_strip_above_a_boundary_on_a_slope_kept_its_stock(monkeypatch):
     assert _slope_plan(monkeypatch, False).max() > 2 * 0.05
+
+
+def test_the_rim_of_a_hole_on_a_slope_is_finished_and_the_ball_rests_on_the_rim_not_in_the_hole():
+    """z = 0.5 y with a ⌀8 through-hole: above the hole the surface rises away from it, so a ball with
+    its centre on the rim touches the slope ``R sin(alpha)`` uphill and leaves a strip along the rim.
+    The contact contours move the centre out over the hole, where the drop cutter's mesh (clipped to
+    the outline) lets the ball come down only onto the rim: the strip is finished, nothing gouged.
+    (The held-back plate with holes kept 0.1 mm along a rim before.)"""
+    from cam_helpers import Region
+
+    size, h = 30.0, 0.05
+    surf = surface_from(lambda x, y: 0.5 * y, size, 1.0)
+    hole = shapely.Point(15.0, 15.0).buffer(4.0, quad_segs=32)
+    outline = shapely.box(0.0, 0.0, size, size).difference(hole)
+    locate = Locator(np.array([[15.0, 15.0]]), np.array([0]), outline)
+    regions = [Region("R01", "convex", 800.0, None)]
+    plan = plan_cam(surf, regions, locate, scallop_mm=h, outline=outline, baselines=False)
+    assert plan.region("R01").tool.radius_mm >= 3.0  # a big ball: its contact is far uphill
+    box = (5.0, 25.0, 12.0, 25.0)
+    X, Y, res = residual(surf, [r.program for r in plan.regions], box, cell=0.04)
+    part = shapely.contains_xy(outline.buffer(-0.05), X, Y)
+    rim = part & shapely.contains_xy(hole.buffer(3.0), X, Y) & (Y > 17.0)  # the uphill side
+    assert rim.sum() > 1000
+    assert -res[part].min() <= 0.002  # no gouge: the ball never went into the hole below the rim
+    assert np.percentile(res[rim], 99) <= 1.1 * h and res[rim].max() <= 2 * h
+
+
+def test_the_drop_cutters_mesh_is_clipped_to_the_outline_on_its_triangles_planes():
+    """Triangles that cross the outline are cut along it: the mesh covers exactly the part (a
+    triangle that only overhung it held the ball up over a hole), each piece on its triangle's plane."""
+    surf = surface_from(bowl, 24.0, 0.5)
+    mesh = build_surface_mesh(surf, tol_mm=0.005)
+    disc = shapely.Point(12.0, 12.0).buffer(10.0, quad_segs=16)
+    outline = disc.difference(shapely.box(9.3, 8.7, 13.1, 14.2))
+    clipped = mesh.within(outline)
+    tri = shapely.polygons(clipped.vertices[clipped.triangles][:, :, :2])
+    assert shapely.area(tri).sum() == pytest.approx(outline.area, rel=1e-9)
+    assert shapely.union_all(tri).symmetric_difference(outline).area < 1e-6
+    e = clipped.vertices[clipped.triangles][:, :, :2]
+    u, w = e[:, 1] - e[:, 0], e[:, 2] - e[:, 0]
+    assert (u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0] > 0).all()  # counter-clockwise seen from +z
+    # every vertex lies on the (lifted) mesh it came from: at most the lift above the surface, never below
+    v = clipped.vertices
+    above = v[:, 2] - surf.height(v[:, 0], v[:, 1])
+    assert above.min() >= -1e-4 and above.max() <= 2 * mesh.tol_mm + mesh.lift_mm

@@ -397,3 +397,28 @@ def test_when_segmenting_cannot_win_the_plan_is_one_raster():
     assert c["segmented"]["length_mm"] == 100.0 and c["segmented"]["plan"] == "whole-surface raster"
     assert c["time_reduction"] == 0.0 == 1 - c["segmented"]["time_s"] / c["whole"]["time_s"]
     assert c["segmented_by_region"] == seg.to_json() and "3.0 s" in c["note"]
+
+
+@pytest.mark.parametrize(
+    ("slope", "width_mm", "largest_mm"),
+    [(1.0, 2.0, 5.0), (0.0, 2.0, 12.0), (1.0, 10.0, 12.0)],
+)
+def test_a_ball_whose_contact_cannot_reach_across_a_narrow_steep_region_is_not_offered(
+    slope, width_mm, largest_mm
+):
+    """On a 45 degree wall a ball touches ``R sin 45`` from its centre: across a 2 mm strip a D12's
+    contact (4.2 mm away) and a D6's (2.1 mm) stay outside it, a D5's (1.8 mm) reaches; on a flat
+    strip, or a wide one, every ball does."""
+    from types import SimpleNamespace
+
+    import shapely
+
+    from freeseg_cad.cam.planner import _reaching
+
+    lib = load_tools("default")
+    g = np.full((4, 4), slope)
+    an = SimpleNamespace(fx=g, fy=np.zeros_like(g))
+    strip = shapely.box(0.0, 0.0, 40.0, width_mm)
+    got = _reaching(lib.tools, an, np.ones_like(g, bool), strip)
+    assert max(t.diameter_mm for t in got) == largest_mm
+    assert [t.id for t in got] == [t.id for t in lib.tools if t.diameter_mm <= largest_mm]

@@ -88,15 +88,9 @@ def test_the_programs_stay_inside_and_pass_the_simulation(written):
     outline, out, man, _ = written
     ver = man["verification"]
     assert ver["rapids_into_stock"] == 0 and ver["max_gouge_mm"] <= 0.002
-    if outline == "holes":
-        # known defect (docs/cam.md, "Limits"): a D12 region beside a steep fall towards a small-ball
-        # neighbour keeps a strip between its contact line and the neighbour's reach (p99 0.06 mm on
-        # 7.6 mm²); the rest of the part passes. This fails when that is fixed: then assert the pass.
-        assert not ver["passed"], "the known defect is fixed: require the pass for this part too"
-        assert ver["uncut_fraction"] <= 1e-3 and ver["uncut_edge_mm2"] <= 0.01, ver["failures"]
-        assert max(r["scallop_p99_mm"] for r in ver["regions"].values()) <= 1.5 * 0.05
-    else:
-        assert ver["passed"], ver["failures"]
+    # the plate with holes failed here (0.1 mm kept along a hole's rim on a slope, its contact
+    # contours held on the rim): tests/test_cam_coverage.py has the rim case on its own
+    assert ver["passed"], ver["failures"]
     found = shapely.Polygon(man["outline"]["outer"], man["outline"]["holes"])
     radius = {r["id"]: 0.5 * r["cam"]["tool_diameter_mm"] for r in man["regions"]}
     for rid, name in man["machining"]["programs"].items():

@@ -76,6 +76,25 @@ def _fit_radius(an: Analysis, sel: np.ndarray, rho_points: float | None) -> floa
     return min(radii) if radii else None
 
 
+def _reaching(cands: Sequence[Tool], an: Analysis, sel: np.ndarray, shape) -> Sequence[Tool]:
+    """The balls whose contact reaches across the region (the smallest of ``cands`` when none does).
+
+    On a wall of slope ``alpha`` a ball touches the surface ``R sin(alpha)`` from its centre. The
+    contact contours move the centre out by that much where the surface falls out of the region, but
+    where the region is narrower than that offset (its width: the diameter of its largest inscribed
+    circle) the centre then stands over the neighbour, where the drop-cutter lifts the ball on the
+    neighbour's surface, and a strip of the region keeps its material. Such a ball is not offered.
+    """
+    if shape is None or len(cands) < 2 or not sel.any():
+        return cands
+    import shapely
+
+    width = 2.0 * float(shapely.length(shapely.maximum_inscribed_circle(shape, 0.01)))
+    sin_a = float(np.sin(np.arctan(np.hypot(an.fx[sel], an.fy[sel]).max())))
+    fit = [t for t in cands if t.radius_mm * sin_a <= width]
+    return fit or list(cands[:1])
+
+
 def whole_tool_of(ctx: Context) -> Tool:
     """The largest ball that fits the whole part (its regions' radii and its grid); the smallest if none."""
     radii = [r.min_radius_of_curvature_mm for r in ctx.regions if r.min_radius_of_curvature_mm is not None]
@@ -96,6 +115,7 @@ def _choose(ctx: Context, whole: Tool) -> tuple[list[Choice], list[dict]]:
             gouge_free_tools(ctx.lib, _fit_radius(ctx.an, sel, r.min_radius_of_curvature_mm))
             or ctx.lib.tools[:1]
         )
+        cands = _reaching(cands, ctx.an, sel, ctx.shapes[k])
         best = best_per_tool(
             ctx.an,
             GridIn(ctx.an, k),

@@ -110,18 +110,11 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
     beyond the part's open edge), then inward in even steps: the contact lines of the passes (at
     ``delta``) and of the contours are at most a step ``2 sqrt(h (2R - h)) / sqrt(1 + |grad f|^2)``
     apart across the slope, and the first is within half a step of the boundary; where ``delta`` is
-    under half a step the passes' own ball leaves less than the scallop and no contour runs. The
-    part's holes keep the centre on their edge.
+    under half a step the passes' own ball leaves less than the scallop and no contour runs. Over
+    a hole the centre moves out as over the part's outer edge: the drop cutter's mesh is clipped to
+    the outline, so the ball comes down on the hole's rim (less than ``R`` away), not into the hole.
     """
-    import shapely
-
     x0, x1, y0, y1 = ctx.an.domain
-    holes = [
-        shapely.get_interior_ring(p, i)
-        for p in shapely.get_parts(ctx.part)
-        for i in range(shapely.get_num_interior_rings(p))
-    ]
-    hole_edge = shapely.multilinestrings(holes) if holes else None
     out = []
     for ring in dense_rings(shape, step_mm=0.25):
         n = _outward(shape, ring)
@@ -130,8 +123,6 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
         g = np.column_stack([d["Su"][:, 2], d["Sv"][:, 2]])
         slope = np.sqrt(1.0 + (g * g).sum(axis=1))
         delta = radius_mm * np.maximum(-(g * n).sum(axis=1), 0.0) / slope
-        if hole_edge is not None:
-            delta[shapely.distance(hole_edge, shapely.points(ring)) < 1e-6] = 0.0
         if delta.max(initial=0.0) <= 0.0:
             continue
         # the passes' contact line is at delta, the boundary at 0: contact lines no farther apart
@@ -141,6 +132,12 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
         span = delta - 0.5 * step
         need = np.where(span > 0.0, np.ceil(np.maximum(span, 0.0) / step), 0.0).astype(np.int64)
         gap = np.where(need > 0, span / np.maximum(need, 1), 0.0)
+        # the centre moves against the contact's own offset (downhill), ``delta`` of it across the
+        # boundary: on a curved boundary (a hole's rim) a move along the normal slides the contact
+        # along the rim and leaves a sliver where the rim turns away from the slope (a move of
+        # ``off`` across is at most the contact offset ``R sin(alpha)`` long; the samples next to a
+        # run, where no contour is needed, move along the normal)
+        shift = np.where((need > 0)[:, None], -radius_mm * g / (slope * np.maximum(delta, 1e-12))[:, None], n)
         for k in range(int(need.max(initial=0))):
             off = (need - k) * gap  # this ring's offset at each point (where it is needed)
             live = need > k
@@ -154,7 +151,7 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
                     o[p0 - lo : p0 - lo + (p1 - p0)] = off[p0:p1]
                     o[-1] = off[p1 - 1] if hi > p1 else o[-1]
                     if hi - lo >= 2:
-                        out.append(np.round(ring[lo:hi] + o[:, None] * n[lo:hi], 4))
+                        out.append(np.round(ring[lo:hi] + o[:, None] * shift[lo:hi], 4))
     return out
 
 

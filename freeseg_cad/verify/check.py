@@ -430,7 +430,7 @@ class _State:
         if f.uncut_fraction > t.uncut_fraction_max:
             fails.append(f"uncut {f.uncut_fraction:.3%} of the part > {t.uncut_fraction_max:.1%}")
         if edge_uncut > 0:
-            fails.append(f"{edge_uncut:.2f} mm² uncut along the part's edges")
+            fails.append(f"{edge_uncut:.3g} mm² uncut along the part's edges")
         if least is not None and least < t.rapid_clearance_mm - _TOUCH_MM:
             fails.append(
                 f"a rapid passes {least:.3f} mm from the unmachined stock ({into} rapid(s) through it)"
