@@ -366,7 +366,8 @@ def _cmd_segment(a) -> int:
         )
     if not a.quiet:
         c = res.cam.comparison if res.cam is not None else None
-        msg = f"freeseg: {len(res.regions)} regions written to {a.output}"
+        seg = res.segmentation  # (res.regions would build the trimmed faces just to count them)
+        msg = f"freeseg: {0 if seg is None else len(seg.regions)} regions written to {a.output}"
         if c:
             msg += f"; segmented finishing {c['time_reduction']:.1%} faster than whole-surface"
         print(msg, file=sys.stderr)

@@ -175,11 +175,17 @@ def open_executor(workers=1):
     saved = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     os.environ.update({k: "1" for k in saved})
     try:
+        ctx = _context()
         ex = cf.ProcessPoolExecutor(
-            max_workers=w, mp_context=_context(), initializer=_worker_init, initargs=(os.getpid(),)
+            max_workers=w, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
         )
-        # start the server and the workers now, while this process reads and fits
-        ex.submit(int, 0).result()
+        if ctx.get_start_method() == "forkserver":
+            # start the server now without waiting for it: it imports PRELOAD while this process
+            # reads and fits (a worker's start blocks until the server is ready; spawned workers
+            # start on the first job, their imports in their own process)
+            from multiprocessing import forkserver
+
+            forkserver.ensure_running()
     finally:
         for k, v in saved.items():
             if v is None:

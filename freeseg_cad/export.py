@@ -253,31 +253,34 @@ def program_zero(res) -> tuple[float, float, float]:
     return (0.0, 0.0, 0.0) if plan is None else tuple(float(a) for a in plan.offset_mm)
 
 
-def _step_files(res, man: Manifest, *, solid: bool, executor) -> dict[str, str]:
-    """The STEP texts of OUTDIR with their attributes (started early by :func:`segment` or here)."""
-    from .executor import InlineExecutor, gather
-    from .occ.step import add_attributes
+def _start_step(res, *, solid: bool, executor) -> list:
+    """The futures of OUTDIR's STEP texts: the job :func:`segment` started early, or started here."""
+    from .executor import InlineExecutor
 
     seg = res.segmentation
     early = res.pending.get("step")
     if early is not None and early[0] == solid:
-        futures = early[1]
-    else:
-        faced = res.pending.get("faced") or (seg if seg.has_faces else None)
-        ex = executor or InlineExecutor()
-        faces = None
-        if faced is not None and isinstance(ex, InlineExecutor):
-            from .occ.trim import TrimmedFaces
+        return early[1]
+    faced = res.pending.get("faced") or (seg if seg.has_faces else None)
+    ex = executor or InlineExecutor()
+    faces = None
+    if faced is not None and isinstance(ex, InlineExecutor):
+        from .occ.trim import TrimmedFaces
 
-            faces = TrimmedFaces(
-                tuple(r.shape for r in faced.regions),
-                faced.parent_shape,
-                np.full(len(faced.regions), np.nan),
-                float("nan"),
-            )
-        futures = submit_step_texts(
-            ex, res.surface, seg, solid=solid, faces=faces, offset_mm=program_zero(res)
+        faces = TrimmedFaces(
+            tuple(r.shape for r in faced.regions),
+            faced.parent_shape,
+            np.full(len(faced.regions), np.nan),
+            float("nan"),
         )
+    return submit_step_texts(ex, res.surface, seg, solid=solid, faces=faces, offset_mm=program_zero(res))
+
+
+def _step_files(futures, man: Manifest) -> dict[str, str]:
+    """The STEP texts of OUTDIR with their attributes, once the translation jobs are done."""
+    from .executor import gather
+    from .occ.step import add_attributes
+
     texts: dict[str, str] = {}
     for part in gather(futures, "the STEP translation of the region faces"):
         texts.update(part)
@@ -370,12 +373,11 @@ def write_outdir(
     seg = res.segmentation
     ver = None
     with atomic_outdir(out, force=force) as tmp:
-        if seg is not None and seg.regions:
-            texts = _step_files(res, man, solid=solid, executor=executor)
-            (tmp / "regions").mkdir()
-            for name, text in texts.items():
-                (tmp / name).write_text(text, encoding="ascii")
-            progress(f"wrote {len(seg.regions)} region STEP files, assembly.step and boundaries.step")
+        # the STEP translation runs on the executor while this process writes the rest; its texts
+        # are gathered last (inline it has run by now)
+        has_regions = seg is not None and bool(seg.regions)
+        step_jobs = _start_step(res, solid=solid, executor=executor) if has_regions else None
+        if step_jobs is not None:
             _write_dxf(tmp, seg, program_zero(res))
             progress(f"wrote boundaries/*.dxf ({len(seg.regions)} containment boundaries)")
             if res.cam is not None and res.cam.comparison is not None:
@@ -400,4 +402,10 @@ def write_outdir(
                 residual = None if ver is None else _residual_map(ver)
                 write_report(tmp, man, res, residual=residual)
                 progress("wrote report.html and plots/")
+        if step_jobs is not None:
+            texts = _step_files(step_jobs, man)
+            (tmp / "regions").mkdir()
+            for name, text in texts.items():
+                (tmp / name).write_text(text, encoding="ascii")
+            progress(f"wrote {len(seg.regions)} region STEP files, assembly.step and boundaries.step")
     return out

@@ -342,6 +342,31 @@ def _check_options(boundary, clusters, scallop_mm, work_zero="cloud", work_offse
     return clusters
 
 
+def _timed_outline(cloud: PointCloud, mode: str):
+    """(outline, seconds) of :func:`part_outline` (a job: it may run in a worker)."""
+    t0 = time.perf_counter()
+    ol = part_outline(cloud, mode=mode)
+    return ol, time.perf_counter() - t0
+
+
+def _outline_beside_fit(ex, cloud: PointCloud, mode: str, smoothing, progress):
+    """(outline, its seconds, analysis): the outline (from the samples' xy alone) on ``ex`` while
+    this process fits the surface. When both fail on the same bad cloud, the outline's error is
+    the one raised, as when it ran first (inline it still does)."""
+    from .executor import gather
+
+    if mode not in ("data", "box"):
+        part_outline(cloud, mode=mode)  # the option's error, before any work
+    job = ex.submit(_timed_outline, cloud, mode)
+    try:
+        res = analyse(cloud, smoothing=smoothing, progress=progress)
+    except Exception:
+        gather([job], "the part's outline")  # its error first, if it has one
+        raise
+    ol, seconds = gather([job], "the part's outline")[0]
+    return ol, seconds, res
+
+
 def _early_step(ex, surface, seg, *, solid: bool, work_zero: str) -> dict:
     """On a pool, the faces' STEP translation started beside the CAM plan (in the cloud's frame
     only: another program zero is known after the plan)."""
@@ -427,14 +452,11 @@ def segment(
     t_read = time.perf_counter() - t_read
     tool_lib = load_tools(tools) if not hasattr(tools, "tools") else tools
     mach = load_machine(machine) if not hasattr(machine, "max_spindle_rpm") else machine
-    t0 = time.perf_counter()
-    ol = part_outline(cloud, mode=outline)
-    t_outline = time.perf_counter() - t0
+    ex = executor or InlineExecutor()
+    ol, t_outline, res = _outline_beside_fit(ex, cloud, outline, smoothing, progress)
     if ol is not None:
         progress(f"outline: {ol.area_xy_mm2:.0f} mm² in plan, {len(ol.holes)} holes")
-    res = analyse(cloud, smoothing=smoothing, progress=progress)
     t = dict(res.timings_s, read=t_read, outline=t_outline)
-    ex = executor or InlineExecutor()
     t0 = time.perf_counter()
     seg = partition(
         res.fit,

@@ -115,7 +115,8 @@ def _choose(ctx: Context, whole: Tool) -> tuple[list[Choice], list[dict]]:
             gouge_free_tools(ctx.lib, _fit_radius(ctx.an, sel, r.min_radius_of_curvature_mm))
             or ctx.lib.tools[:1]
         )
-        cands = _reaching(cands, ctx.an, sel, ctx.shapes[k])
+        if ctx.choice == "fastest":  # "largest" is the paper's rule: the largest gouge-free ball
+            cands = _reaching(cands, ctx.an, sel, ctx.shapes[k])
         best = best_per_tool(
             ctx.an,
             GridIn(ctx.an, k),

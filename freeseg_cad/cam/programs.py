@@ -132,12 +132,14 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
         span = delta - 0.5 * step
         need = np.where(span > 0.0, np.ceil(np.maximum(span, 0.0) / step), 0.0).astype(np.int64)
         gap = np.where(need > 0, span / np.maximum(need, 1), 0.0)
-        # the centre moves against the contact's own offset (downhill), ``delta`` of it across the
-        # boundary: on a curved boundary (a hole's rim) a move along the normal slides the contact
-        # along the rim and leaves a sliver where the rim turns away from the slope (a move of
-        # ``off`` across is at most the contact offset ``R sin(alpha)`` long; the samples next to a
-        # run, where no contour is needed, move along the normal)
-        shift = np.where((need > 0)[:, None], -radius_mm * g / (slope * np.maximum(delta, 1e-12))[:, None], n)
+        # the centre moves against the contact's own offset (downhill), ``off`` of it across the
+        # boundary and the matching part along it: on a curved boundary (a hole's rim) a move along
+        # the normal alone slides the contact along the rim and leaves a sliver where the rim turns
+        # away from the slope; the part along is capped at the contact offset's own (and is none
+        # at the samples next to a run, where no contour is needed)
+        v = -radius_mm * g / slope[:, None]
+        along = v - (v * n).sum(axis=1, keepdims=True) * n
+        ratio = np.where(need > 0, 1.0 / np.maximum(delta, 1e-12), 0.0)
         for k in range(int(need.max(initial=0))):
             off = (need - k) * gap  # this ring's offset at each point (where it is needed)
             live = need > k
@@ -151,7 +153,9 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
                     o[p0 - lo : p0 - lo + (p1 - p0)] = off[p0:p1]
                     o[-1] = off[p1 - 1] if hi > p1 else o[-1]
                     if hi - lo >= 2:
-                        out.append(np.round(ring[lo:hi] + o[:, None] * shift[lo:hi], 4))
+                        f = np.minimum(o * ratio[lo:hi], 1.0)[:, None]
+                        move = o[:, None] * n[lo:hi] + f * along[lo:hi]
+                        out.append(np.round(ring[lo:hi] + move, 4))
     return out
 
 
