@@ -182,9 +182,10 @@ def test_without_contact_contours_the_strip_above_a_boundary_on_a_slope_kept_its
 def test_the_rim_of_a_hole_on_a_slope_is_finished_and_the_ball_rests_on_the_rim_not_in_the_hole():
     """z = 0.5 y with a ⌀8 through-hole: above the hole the surface rises away from it, so a ball with
     its centre on the rim touches the slope ``R sin(alpha)`` uphill and leaves a strip along the rim.
-    The contact contours move the centre out over the hole, where the drop cutter's mesh (clipped to
-    the outline) lets the ball come down only onto the rim: the strip is finished, nothing gouged.
-    (The held-back plate with holes kept 0.1 mm along a rim before.)"""
+    The contact contours move the centre out over the hole (by less than ``R``: the ball still rests
+    on the part's rim and the mesh's triangles across it), against the contact's own offset: the
+    strip is finished, nothing gouged. (The held-back plate with holes kept 0.1 mm along a rim
+    before: its contact contours held the centre on the rim.)"""
     from cam_helpers import Region
 
     size, h = 30.0, 0.05
@@ -202,23 +203,3 @@ def test_the_rim_of_a_hole_on_a_slope_is_finished_and_the_ball_rests_on_the_rim_
     assert rim.sum() > 1000
     assert -res[part].min() <= 0.002  # no gouge: the ball never went into the hole below the rim
     assert np.percentile(res[rim], 99) <= 1.1 * h and res[rim].max() <= 2 * h
-
-
-def test_the_drop_cutters_mesh_is_clipped_to_the_outline_on_its_triangles_planes():
-    """Triangles that cross the outline are cut along it: the mesh covers exactly the part (a
-    triangle that only overhung it held the ball up over a hole), each piece on its triangle's plane."""
-    surf = surface_from(bowl, 24.0, 0.5)
-    mesh = build_surface_mesh(surf, tol_mm=0.005)
-    disc = shapely.Point(12.0, 12.0).buffer(10.0, quad_segs=16)
-    outline = disc.difference(shapely.box(9.3, 8.7, 13.1, 14.2))
-    clipped = mesh.within(outline)
-    tri = shapely.polygons(clipped.vertices[clipped.triangles][:, :, :2])
-    assert shapely.area(tri).sum() == pytest.approx(outline.area, rel=1e-9)
-    assert shapely.union_all(tri).symmetric_difference(outline).area < 1e-6
-    e = clipped.vertices[clipped.triangles][:, :, :2]
-    u, w = e[:, 1] - e[:, 0], e[:, 2] - e[:, 0]
-    assert (u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0] > 0).all()  # counter-clockwise seen from +z
-    # every vertex lies on the (lifted) mesh it came from: at most the lift above the surface, never below
-    v = clipped.vertices
-    above = v[:, 2] - surf.height(v[:, 0], v[:, 1])
-    assert above.min() >= -1e-4 and above.max() <= 2 * mesh.tol_mm + mesh.lift_mm

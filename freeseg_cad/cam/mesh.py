@@ -60,51 +60,17 @@ class SurfaceMesh:
         return int(len(self.triangles))
 
     def within(self, shape) -> SurfaceMesh:
-        """The mesh clipped to a shapely xy shape (the part's outline): outside it the fitted surface
-        is an extrapolation the ball must not rest on.
-
-        Triangles inside are kept; those that cross the outline are cut along it (shapely's
-        intersection, then its constrained Delaunay triangulation of each piece), the new vertices on
-        the plane of the triangle they came from, so the clipped mesh stays on or above the surface.
-        A triangle that only overhangs the outline would hold the ball up where the surface outside
-        rises (along a hole's rim, a strip of the part then kept its material).
-        """
+        """The triangles that meet a shapely xy shape (the part's outline): farther out the fitted
+        surface is an extrapolation the ball must not rest on. The triangles across the outline are
+        kept whole: they continue the surface smoothly for at most one edge past it, so a ball over
+        the edge (a contact contour's centre) rests on the surface's continuation. (Cut exactly
+        along the outline, the ball hung on the mesh's edge and the tip path kinked between two
+        samples there: a chord dipped 6 µm into the part.)"""
         import shapely
 
         tri = shapely.polygons(self.vertices[self.triangles][:, :, :2])
-        shapely.prepare(shape)
-        inside = shapely.contains_properly(shape, tri)
-        crossing = np.flatnonzero(~inside & shapely.intersects(shape, tri))
-        pieces = shapely.intersection(tri[crossing], shape)
-        small, parent = shapely.get_parts(shapely.constrained_delaunay_triangles(pieces), return_index=True)
-        small_xy = shapely.get_coordinates(shapely.get_exterior_ring(small)).reshape(len(small), 4, 2)[:, :3]
-        keep = np.abs(_signed_area(small_xy)) > 1e-12
-        small_xy, parent = small_xy[keep], crossing[parent[keep]]
-        corners = self.vertices[self.triangles[parent]]  # (k, 3, 3) of the triangle each came from
-        small_z = _on_plane(corners, small_xy)
-        cw = _signed_area(small_xy) < 0
-        small_xy[cw] = small_xy[cw][:, ::-1]
-        small_z[cw] = small_z[cw][:, ::-1]
-        n = len(self.vertices)
-        verts = np.concatenate([self.vertices, np.dstack([small_xy, small_z]).reshape(-1, 3)])
-        tris = np.concatenate([self.triangles[inside], n + np.arange(3 * len(small_xy)).reshape(-1, 3)])
-        return SurfaceMesh(verts, tris, self.tol_mm, self.lift_mm, self.below_mm)
-
-
-def _signed_area(xy: np.ndarray) -> np.ndarray:
-    """(k, 3, 2) triangles -> (k,) twice their signed area (positive counter-clockwise)."""
-    a, b, c = xy[:, 0], xy[:, 1], xy[:, 2]
-    return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-
-
-def _on_plane(corners: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Heights at ``(k, j, 2)`` points on the planes of ``(k, 3, 3)`` triangles, (k, j)."""
-    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
-    m = np.stack([b[:, :2] - a[:, :2], c[:, :2] - a[:, :2]], axis=2)  # (k, 2, 2): columns b-a, c-a
-    rhs = (xy - a[:, None, :2]).transpose(0, 2, 1)  # (k, 2, j)
-    lam = np.linalg.solve(m, rhs)  # (k, 2, j)
-    za, zb, zc = a[:, None, 2], b[:, None, 2], c[:, None, 2]
-    return za + lam[:, 0] * (zb - za) + lam[:, 1] * (zc - za)
+        keep = shapely.intersects(shape, tri)
+        return SurfaceMesh(self.vertices, self.triangles[keep], self.tol_mm, self.lift_mm, self.below_mm)
 
 
 def _delaunay(xy: np.ndarray) -> np.ndarray:

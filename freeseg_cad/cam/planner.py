@@ -85,9 +85,10 @@ def _reaching(cands: Sequence[Tool], an: Analysis, sel: np.ndarray, shape) -> Se
     circle) the centre then stands over the neighbour, where the drop-cutter lifts the ball on the
     neighbour's surface, and a strip of the region keeps its material. Such a ball is not offered.
     """
-    if shape is None or len(cands) < 2 or not sel.any():
-        return cands
     import shapely
+
+    if shape is None or len(cands) < 2 or not sel.any() or shapely.area(shape) <= 0.0:
+        return cands  # (a region the shapes missed: its cells stand in for it elsewhere)
 
     width = 2.0 * float(shapely.length(shapely.maximum_inscribed_circle(shape, 0.01)))
     sin_a = float(np.sin(np.arctan(np.hypot(an.fx[sel], an.fy[sel]).max())))

@@ -111,8 +111,8 @@ def _contact_contours(ctx: Context, shape, radius_mm: float, spacing_mm: float) 
     ``delta``) and of the contours are at most a step ``2 sqrt(h (2R - h)) / sqrt(1 + |grad f|^2)``
     apart across the slope, and the first is within half a step of the boundary; where ``delta`` is
     under half a step the passes' own ball leaves less than the scallop and no contour runs. Over
-    a hole the centre moves out as over the part's outer edge: the drop cutter's mesh is clipped to
-    the outline, so the ball comes down on the hole's rim (less than ``R`` away), not into the hole.
+    a hole the centre moves out as over the part's outer edge, by less than ``R``: the ball still
+    rests on the rim (and the mesh's triangles across it), never in the hole.
     """
     x0, x1, y0, y1 = ctx.an.domain
     out = []
