@@ -373,8 +373,8 @@ def write_outdir(
     seg = res.segmentation
     ver = None
     with atomic_outdir(out, force=force) as tmp:
-        # the STEP translation runs on the executor while this process writes the rest; its texts
-        # are gathered last (inline it has run by now)
+        # the STEP translation runs on the executor while this process writes the DXF, the
+        # programs and the tables; its texts are gathered before the report (inline it has run)
         has_regions = seg is not None and bool(seg.regions)
         step_jobs = _start_step(res, solid=solid, executor=executor) if has_regions else None
         if step_jobs is not None:
@@ -390,6 +390,12 @@ def write_outdir(
         write_points_csv(tmp / "points.csv", points_table(res))
         res.surface.save(tmp / "surface.npz")
         progress("wrote points.csv and surface.npz")
+        if step_jobs is not None:  # before the report, which links the files it finds
+            texts = _step_files(step_jobs, man)
+            (tmp / "regions").mkdir()
+            for name, text in texts.items():
+                (tmp / name).write_text(text, encoding="ascii")
+            progress(f"wrote {len(seg.regions)} region STEP files, assembly.step and boundaries.step")
         write_setup_sheet(tmp / "setup_sheet.csv", man)
         doc = man.to_json()
         (tmp / "manifest.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
@@ -402,10 +408,4 @@ def write_outdir(
                 residual = None if ver is None else _residual_map(ver)
                 write_report(tmp, man, res, residual=residual)
                 progress("wrote report.html and plots/")
-        if step_jobs is not None:
-            texts = _step_files(step_jobs, man)
-            (tmp / "regions").mkdir()
-            for name, text in texts.items():
-                (tmp / name).write_text(text, encoding="ascii")
-            progress(f"wrote {len(seg.regions)} region STEP files, assembly.step and boundaries.step")
     return out
