@@ -355,8 +355,8 @@ def _outline_beside_fit(ex, cloud: PointCloud, mode: str, smoothing, progress):
     the one raised, as when it ran first (inline it still does)."""
     from .executor import gather
 
-    if mode not in ("data", "box"):
-        part_outline(cloud, mode=mode)  # the option's error, before any work
+    if mode != "data":  # "box" needs no outline job (and a bad mode is refused before any work)
+        return part_outline(cloud, mode=mode), 0.0, analyse(cloud, smoothing=smoothing, progress=progress)
     job = ex.submit(_timed_outline, cloud, mode)
     try:
         res = analyse(cloud, smoothing=smoothing, progress=progress)
