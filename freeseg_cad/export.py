@@ -312,6 +312,16 @@ def _residual_map(ver):
     return lambda path: render_residual(ver, path)
 
 
+def _draw_plots(tmp: Path, man: Manifest, res, ver):
+    """The report's plots drawn into ``tmp/plots`` (:func:`freeseg_cad.report.draw_plots`), or None
+    without matplotlib."""
+    try:
+        from .report import draw_plots
+    except ImportError:  # no matplotlib
+        return None
+    return draw_plots(tmp, man, res, residual=None if ver is None else _residual_map(ver))
+
+
 def _write_dxf(tmp: Path, seg, zero=(0.0, 0.0, 0.0)) -> None:
     """``boundaries/Rxx.dxf``: each region's xy outline and holes (ezdxf, mm), at ``xy - zero``."""
     from .constants import KIND_COLOURS
@@ -374,7 +384,7 @@ def write_outdir(
     ver = None
     with atomic_outdir(out, force=force) as tmp:
         # the STEP translation runs on the executor while this process writes the DXF, the
-        # programs and the tables; its texts are gathered before the report (inline it has run)
+        # programs, the tables and the plots; its texts are gathered before the page (inline it has run)
         has_regions = seg is not None and bool(seg.regions)
         step_jobs = _start_step(res, solid=solid, executor=executor) if has_regions else None
         if step_jobs is not None:
@@ -390,7 +400,9 @@ def write_outdir(
         write_points_csv(tmp / "points.csv", points_table(res))
         res.surface.save(tmp / "surface.npz")
         progress("wrote points.csv and surface.npz")
-        if step_jobs is not None:  # before the report, which links the files it finds
+        # the plots need no other file: drawn while the STEP translation may still run on a worker
+        drawn = _draw_plots(tmp, man, res, ver) if report else None
+        if step_jobs is not None:  # before the page, which links the files it finds
             texts = _step_files(step_jobs, man)
             (tmp / "regions").mkdir()
             for name, text in texts.items():
@@ -399,13 +411,9 @@ def write_outdir(
         write_setup_sheet(tmp / "setup_sheet.csv", man)
         doc = man.to_json()
         (tmp / "manifest.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-        if report:
-            try:
-                from .report import write_report
-            except ImportError:  # no matplotlib
-                pass
-            else:
-                residual = None if ver is None else _residual_map(ver)
-                write_report(tmp, man, res, residual=residual)
-                progress("wrote report.html and plots/")
+        if drawn is not None:
+            from .report import write_page
+
+            write_page(drawn)
+            progress("wrote report.html and plots/")
     return out

@@ -10,7 +10,9 @@ alone (``freeseg report OUTDIR``), so both give the same files. Matplotlib is im
 the plots are drawn.
 
 The page links only to files that exist in the folder it is written in: the writer writes it
-after every other file. docs/report.md describes the page, its columns and the setup sheet.
+after every other file (:func:`draw_plots` draws the plots earlier, while the STEP translation runs
+on the executor; :func:`write_page` writes the page last). docs/report.md describes the page, its
+columns and the setup sheet.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from .constants import KIND_COLOURS, KINDS
@@ -46,6 +49,9 @@ from .report_sections import (
 
 __all__ = [
     "write_report",
+    "draw_plots",
+    "write_page",
+    "DrawnPlots",
     "rebuild_report",
     "render_page",
     "read_points_table",
@@ -143,6 +149,49 @@ def render_page(man: Manifest, d: PlotData, folder: Path, plots: list[str]) -> s
     return page(f"freeseg_cad report: {name}", subtitle, [p for p in parts if p])
 
 
+@dataclass(frozen=True)
+class DrawnPlots:
+    """The plots of a report, drawn into ``folder/plots``, and the data its page is written from."""
+
+    folder: Path
+    man: Manifest
+    data: PlotData
+    plots: tuple[str, ...]  # file names in folder/plots, in page order
+
+
+def draw_plots(
+    folder: str | Path,
+    manifest: Manifest | dict,
+    res=None,
+    *,
+    residual: Callable[[Path], object] | None = None,
+) -> DrawnPlots:
+    """Draw ``folder/plots/*.png`` (the first half of :func:`write_report`; :func:`write_page` is
+    the second). The plots need no other file of the OUTDIR, so a writer can draw them while other
+    files are still being made, and write the page, which links the files it finds, last.
+
+    Parameters and Raises are those of :func:`write_report`.
+    """
+    folder = Path(folder)
+    man = as_manifest(manifest, f"{folder / 'manifest.json'}")
+    d = data_from_result(man, res) if res is not None else data_from_csv(man, folder / "points.csv")
+    plots = write_plots(d, folder / "plots", residual=residual)
+    return DrawnPlots(folder, man, d, tuple(plots))
+
+
+def write_page(drawn: DrawnPlots) -> Path:
+    """Write ``report.html`` beside the plots of ``drawn``; links go to the files in the folder now.
+
+    Returns
+    -------
+    Path
+        ``folder/report.html``.
+    """
+    out = drawn.folder / "report.html"
+    out.write_text(render_page(drawn.man, drawn.data, drawn.folder, list(drawn.plots)), encoding="utf-8")
+    return out
+
+
 def write_report(
     folder: str | Path,
     manifest: Manifest | dict,
@@ -177,13 +226,7 @@ def write_report(
         A manifest dict that is not a valid manifest, or (without ``res``) a missing or malformed
         points.csv.
     """
-    folder = Path(folder)
-    man = as_manifest(manifest, f"{folder / 'manifest.json'}")
-    d = data_from_result(man, res) if res is not None else data_from_csv(man, folder / "points.csv")
-    plots = write_plots(d, folder / "plots", residual=residual)
-    out = folder / "report.html"
-    out.write_text(render_page(man, d, folder, plots), encoding="utf-8")
-    return out
+    return write_page(draw_plots(folder, manifest, res, residual=residual))
 
 
 def rebuild_report(outdir: str | Path) -> Path:

@@ -422,3 +422,58 @@ def test_a_ball_whose_contact_cannot_reach_across_a_narrow_steep_region_is_not_o
     got = _reaching(lib.tools, an, np.ones_like(g, bool), strip)
     assert max(t.diameter_mm for t in got) == largest_mm
     assert [t.id for t in got] == [t.id for t in lib.tools if t.diameter_mm <= largest_mm]
+
+
+def test_the_lazy_tool_options_find_the_exhaustive_fastest_with_fewer_estimates(peaks):
+    """ToolOptions prunes candidates by a lower bound: its fastest and each tool's entry equal the
+    exhaustive estimates of every (tool, direction), and fewer than all of them were estimated."""
+    from freeseg_cad.cam import choice
+    from freeseg_cad.cam.analysis import analyse_surface
+    from freeseg_cad.cam.context import GridIn
+
+    _, surf, regions, locate, _ = peaks
+    an = analyse_surface(surf, locate, len(regions), 0.25)
+    lib = load_tools("default")
+    st = choice.Settings(load_machine("default"), 0.05, lib.gouge_safety_factor)
+    angles = [0.0, 90.0, 30.0]
+    calls = []
+    real = choice.estimate_time_s
+
+    def counted(*a, **kw):
+        calls.append(kw["spacing"])
+        return real(*a, **kw)
+
+    pruned = 0
+    for k in range(len(regions)):
+        sel = an.labels == k
+        if np.count_nonzero(sel) < choice.MIN_PRUNE_CELLS:
+            continue
+        opts = choice.best_per_tool(an, GridIn(an, k), sel, lib.tools, angles, st)
+        exhaustive = {}
+        for c in opts._pending.values():
+            for cand in c:
+                est = real(
+                    an,
+                    GridIn(an, k),
+                    sel,
+                    angle=cand.angle_deg,
+                    spacing=cand.stepover_mm,
+                    feed=st.feed(cand.tool),
+                    machine=st.machine,
+                    ft_factor=cand.ft_factor,
+                    contour_mm=0.0,
+                )
+                assert cand.bound_s <= est  # the bound is a bound here
+                tid = cand.tool.id
+                exhaustive[tid] = min(exhaustive.get(tid, np.inf), est)
+        calls.clear()
+        choice.estimate_time_s = counted
+        try:
+            best = opts.fastest()
+            pruned += len(lib.tools) * len(angles) - len(calls)
+            assert best.estimate_s == min(exhaustive.values())
+            assert best.estimate_s == exhaustive[best.tool.id]
+            assert {t: opts[t].estimate_s for t in opts} == exhaustive
+        finally:
+            choice.estimate_time_s = real
+    assert pruned > 0

@@ -7,12 +7,17 @@ ball fits (:func:`min_stepover`), and the estimate is the raster clipped on the 
 passes, and the acceleration stops at the pass ends. ``fastest`` takes the least estimate,
 ``largest`` the largest gouge-free ball (the paper's rule); :func:`trade_tool_changes` then drops a
 tool whose regions lose less than one tool change by moving to tools already in use.
+
+The candidates of an area are estimated lazily (:class:`ToolOptions`): ``fastest`` takes them in
+order of a lower bound (the cut at ``CUT_BOUND`` of area / spacing, the contour, the approach and
+one stop) and stops where the bound passes the best estimate; any other tool's entry is estimated
+when a trade or the fallback asks for it. The choices are those of estimating every candidate.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +35,7 @@ __all__ = [
     "region_angles",
     "estimate_time_s",
     "best_per_tool",
+    "ToolOptions",
     "trade_tool_changes",
 ]
 
@@ -135,6 +141,88 @@ def estimate_time_s(
     return float(cut + links + approach + contour + stops)
 
 
+#: The cut of a raster at spacing ``d`` over an area ``A`` is ``A / d`` long within a few per cent
+#: (0.87-1.01 on the shipped samples); half of that bounds an estimate from below, so a candidate
+#: whose bound exceeds the best estimate is not estimated until it is asked for.
+CUT_BOUND = 0.8
+MIN_PRUNE_CELLS = 100  # smaller areas: every candidate estimated
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    tool: Tool
+    angle_deg: float
+    stepover_mm: float
+    ft_factor: float
+    contour_mm: float
+    bound_s: float
+
+
+class ToolOptions(Mapping):
+    """Per candidate tool id its best :class:`Choice` (direction, spacing, estimate), estimated on
+    first access; :meth:`fastest` is the least estimate of all, found without estimating the
+    candidates whose lower bound is already slower."""
+
+    def __init__(self, an, inside, sel, st: Settings, cands: list[_Candidate], order: list[str]):
+        self._args = (an, inside, sel, st)
+        self._pending: dict[str, list[_Candidate]] = {}
+        for c in cands:
+            self._pending.setdefault(c.tool.id, []).append(c)
+        self._done: dict[str, Choice] = {}
+        self._order = order
+        self._fastest: Choice | None = None
+
+    def _estimate(self, c: _Candidate) -> None:
+        an, inside, sel, st = self._args
+        est = estimate_time_s(
+            an,
+            inside,
+            sel,
+            angle=c.angle_deg,
+            spacing=c.stepover_mm,
+            feed=st.feed(c.tool),
+            machine=st.machine,
+            ft_factor=c.ft_factor,
+            contour_mm=c.contour_mm,
+        )
+        ch = Choice(c.tool, c.angle_deg, c.stepover_mm, est)
+        tid = c.tool.id
+        if tid not in self._done or est < self._done[tid].estimate_s:
+            self._done[tid] = ch
+
+    def __getitem__(self, tid: str) -> Choice:
+        if tid not in self._pending and tid not in self._done:
+            raise KeyError(tid)
+        for c in self._pending.pop(tid, []):  # in angle order, as estimated: the first of equals wins
+            self._estimate(c)
+        return self._done[tid]
+
+    def __iter__(self):
+        return iter(self._order)
+
+    def __len__(self) -> int:
+        return len(self._order)
+
+    def fastest(self) -> Choice:
+        """The least estimate (ties: the larger tool): candidates in order of their lower bound,
+        until the bound passes the best estimate."""
+        if self._fastest is None:
+            key = lambda c: (c.estimate_s, -c.tool.diameter_mm)  # noqa: E731
+            todo = sorted(
+                ((c.bound_s, i, c) for i, c in enumerate(c for cs in self._pending.values() for c in cs)),
+                key=lambda t: t[:2],
+            )
+            for bound, _, c in todo:
+                done = list(self._done.values())
+                if done and bound > min(done, key=key).estimate_s:
+                    break
+                self._estimate(c)
+                self._pending[c.tool.id].remove(c)
+            self._pending = {k: v for k, v in self._pending.items() if v}
+            self._fastest = min(self._done.values(), key=key)
+        return self._fastest
+
+
 def best_per_tool(
     an: Analysis,
     inside,
@@ -144,14 +232,19 @@ def best_per_tool(
     st: Settings,
     *,
     contour_mm=None,
-) -> dict[str, Choice]:
-    """Best (direction, spacing, estimate) per candidate tool over the cells ``sel``.
+) -> ToolOptions:
+    """Best (direction, spacing, estimate) per candidate tool over the cells ``sel``, estimated when
+    asked for (:class:`ToolOptions`).
 
     ``contour_mm``: optional ``angle -> contour length`` of the area for that direction.
     """
-    best: dict[str, Choice] = {}
     k1 = an.k1[sel]
     fx, fy = an.fx[sel], an.fy[sel]
+    area = float(np.count_nonzero(sel)) * an.cell_mm2
+    m = st.machine
+    # a few cells may hold no pass at all (an estimate of contour and one stop): all estimated
+    prune = np.count_nonzero(sel) >= MIN_PRUNE_CELLS
+    cands = []
     for ang in angles:
         t = math.radians(ang)
         ft = fx * math.cos(t) + fy * math.sin(t)
@@ -170,21 +263,16 @@ def best_per_tool(
             d = min_stepover(d_map, k1, tool.radius_mm, st.safety)
             if not math.isfinite(d):  # fits nowhere: the plane spacing (all of it is rest material)
                 d = float(np.nanmax(d_map)) if np.isfinite(d_map).any() else tool.radius_mm
-            est = estimate_time_s(
-                an,
-                inside,
-                sel,
-                angle=ang,
-                spacing=d,
-                feed=st.feed(tool),
-                machine=st.machine,
-                ft_factor=ft_factor,
-                contour_mm=cl,
+            feed = st.feed(tool)
+            # what estimate_time_s adds up, its cut at CUT_BOUND of A / d and one stop
+            bound = (
+                (CUT_BOUND * area / d + cl) * ft_factor / feed * 60.0
+                + 2.0 * (m.clearance_mm + m.plunge_mm) / m.rapid_mm_min * 60.0
+                + m.plunge_mm / (feed * m.plunge_feed_fraction) * 60.0
+                + feed / 60.0 / m.max_acceleration_mm_s2
             )
-            c = Choice(tool, ang, d, est)
-            if tool.id not in best or est < best[tool.id].estimate_s:
-                best[tool.id] = c
-    return best
+            cands.append(_Candidate(tool, ang, d, ft_factor, cl, bound if prune else 0.0))
+    return ToolOptions(an, inside, sel, st, cands, list(dict.fromkeys(t.id for t in tools)))
 
 
 def trade_tool_changes(

@@ -131,7 +131,7 @@ def _choose(ctx: Context, whole: Tool) -> tuple[list[Choice], list[dict]]:
         if ctx.choice == "largest":
             chosen.append(best[cands[-1].id])
         else:
-            chosen.append(min(best.values(), key=lambda c: (c.estimate_s, -c.tool.diameter_mm)))
+            chosen.append(best.fastest())
     if ctx.choice == "fastest":
         chosen = trade_tool_changes(chosen, options, ctx.mach.tool_change_s)
     return chosen, options
