@@ -468,5 +468,22 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def run() -> None:
+    """The ``freeseg`` console script: :func:`main`, then exit without the interpreter's teardown.
+
+    When :func:`main` returns, every file is written, closed and moved into place and every worker
+    joined; the interpreter's teardown after a large run (freeing the result's objects one by one,
+    finalising modules) takes 0.7-0.9 s and changes nothing on disk, so it is skipped. The standard
+    streams are flushed first. (``main`` itself returns normally, for callers in the same process.)
+    """
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except BrokenPipeError:
+        code = code or 1
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run()

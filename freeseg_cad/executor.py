@@ -44,11 +44,14 @@ __all__ = [
     "open_executor",
     "parse_workers",
     "gather",
+    "submit_detached",
     "sigterm_as_interrupt",
 ]
 
-#: Modules the forkserver imports once, so that each worker it forks starts warm.
-PRELOAD = ("numpy", "scipy.spatial", "scipy.sparse", "freeseg_cad.occ.trim", "freeseg_cad.occ.step")
+#: Modules the forkserver imports once, so that each worker it forks starts warm (the last one runs
+#: a small STEP translation: OCP's modules and the translator's set-up, ~1.5 s once instead of once
+#: per worker).
+PRELOAD = ("numpy", "scipy.spatial", "scipy.sparse", "shapely", "freeseg_cad.outline", "freeseg_cad.occ.warm")
 
 
 class WorkerCrashed(RuntimeError):
@@ -192,8 +195,14 @@ def open_executor(workers=1):
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+    # ... and in this process, which works beside them: a second BLAS thread here would take a core
+    # from a worker (scipy.linalg first, so that its own OpenBLAS is loaded and limited too)
+    import scipy.linalg  # noqa: F401
+    from threadpoolctl import threadpool_limits
+
     try:
-        yield ex
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield ex
     except BaseException:
         _kill_pool(ex)
         raise
@@ -217,6 +226,40 @@ def _dask_executor(address: str):
         yield client.get_executor()
     finally:
         client.close()
+
+
+def submit_detached(ex, fn, /, *args, **kwargs) -> cf.Future:
+    """``ex.submit(fn, *args, **kwargs)`` without waiting for a worker to start.
+
+    A process pool starts a worker in ``submit``; a forkserver's first worker waits there until the
+    server has imported :data:`PRELOAD`. On a process pool the submit is made from a helper thread
+    and the returned future follows the job's; other executors submit here (inline: the job runs
+    now).
+    """
+    if not isinstance(ex, cf.ProcessPoolExecutor):
+        return ex.submit(fn, *args, **kwargs)
+    out: cf.Future = cf.Future()
+
+    def follow(job: cf.Future) -> None:
+        if job.cancelled():
+            out.cancel()
+            return
+        exc = job.exception()
+        if exc is not None:
+            out.set_exception(exc)
+        else:
+            out.set_result(job.result())
+
+    def run() -> None:
+        try:
+            job = ex.submit(fn, *args, **kwargs)
+        except BaseException as exc:  # noqa: BLE001 - handed over through the future
+            out.set_exception(exc)
+            return
+        job.add_done_callback(follow)
+
+    threading.Thread(target=run, daemon=True, name="freeseg-submit").start()
+    return out
 
 
 def gather(futures, what) -> list:

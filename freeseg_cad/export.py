@@ -203,8 +203,9 @@ def submit_step_texts(
     """Start the STEP translation of a segmentation's faces on ``executor`` (written at
     ``cloud - offset_mm``, program zero's coordinates).
 
-    Returns the futures of :func:`freeseg_cad.occ.files.step_texts`: one job for the region files and
-    one for the assembly (two workers translate them side by side), or one job doing both inline.
+    Returns the futures of :func:`freeseg_cad.occ.files.step_texts`: one job making the region files,
+    the assembly and boundaries.step from faces built once (on a pool it runs in a worker beside the
+    CAM plan, the DXF, the tables and the plots, which take about as long in this process).
     """
     from .constants import KIND_COLOURS, SOLID_COLOUR
     from .executor import InlineExecutor
@@ -214,35 +215,18 @@ def submit_step_texts(
     colours = [KIND_COLOURS[r.kind] for r in seg.regions]
     block = SOLID_COLOUR if solid else None
     rings = None if seg.outline is None else [seg.outline.outer, *seg.outline.holes]
-    if isinstance(executor, InlineExecutor):
-        return [
-            executor.submit(
-                step_texts,
-                surface,
-                seg.partition,
-                names,
-                colours,
-                solid_colour=block,
-                rings=rings,
-                faces=faces,
-                offset_mm=offset_mm,
-            )
-        ]
     return [
-        executor.submit(
-            step_texts, surface, seg.partition, names, colours, assembly=False, offset_mm=offset_mm
-        ),
         executor.submit(
             step_texts,
             surface,
             seg.partition,
             names,
             colours,
-            regions=False,
             solid_colour=block,
             rings=rings,
+            faces=faces if isinstance(executor, InlineExecutor) else None,
             offset_mm=offset_mm,
-        ),
+        )
     ]
 
 

@@ -331,6 +331,8 @@ def fit_scattered(
     One BLAS thread: the dense work here is small (axis matrices of a few hundred), where threads
     cost more than they give on a busy host (docs/benchmarks.md).
     """
+    import scipy.linalg  # noqa: F401 - its BLAS loaded before the limit, so that the limit covers it
+    import scipy.sparse.linalg  # noqa: F401
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):

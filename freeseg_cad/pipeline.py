@@ -353,11 +353,11 @@ def _outline_beside_fit(ex, cloud: PointCloud, mode: str, smoothing, progress):
     """(outline, its seconds, analysis): the outline (from the samples' xy alone) on ``ex`` while
     this process fits the surface. When both fail on the same bad cloud, the outline's error is
     the one raised, as when it ran first (inline it still does)."""
-    from .executor import gather
+    from .executor import gather, submit_detached
 
     if mode != "data":  # "box" needs no outline job (and a bad mode is refused before any work)
         return part_outline(cloud, mode=mode), 0.0, analyse(cloud, smoothing=smoothing, progress=progress)
-    job = ex.submit(_timed_outline, cloud, mode)
+    job = submit_detached(ex, _timed_outline, cloud, mode)  # the pool's server may still be warming
     try:
         res = analyse(cloud, smoothing=smoothing, progress=progress)
     except Exception:

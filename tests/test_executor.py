@@ -55,6 +55,42 @@ def test_a_dead_worker_is_a_crash_naming_the_job():
             gather([fut], "the test job")
 
 
+def _blas_threads() -> int:
+    from threadpoolctl import threadpool_info
+
+    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+
+def test_detached_submits_hand_over_results_and_errors_and_the_pool_warms_its_workers():
+    """On a pool, submit_detached returns at once and its future follows the job's (result, error,
+    a dead worker); inline it runs the job at once. The pool's workers start with OCP's modules
+    loaded by the server's preload, and the owner keeps one BLAS thread while the pool is open."""
+    from freeseg_cad.executor import PRELOAD, submit_detached
+
+    assert submit_detached(InlineExecutor(), int, "7").result() == 7
+    with open_executor(2) as ex:
+        assert _blas_threads() == 1
+        ok, bad = submit_detached(ex, int, "7"), submit_detached(ex, int, "x")
+        assert ok.result(timeout=60) == 7
+        assert isinstance(bad.exception(timeout=60), ValueError)
+        warm = ex.submit(_ocp_loaded).result(timeout=60)
+        assert warm, "the worker imported OCP itself: the preload did not warm the server"
+        dead = submit_detached(ex, os.abort)
+        with pytest.raises(WorkerCrashed):
+            gather([dead], "the test job")
+    assert "freeseg_cad.occ.warm" in PRELOAD
+
+
+def _ocp_loaded() -> bool:  # runs in a worker: modules it found loaded at its start
+    return "OCP.STEPCAFControl" in sys.modules and "freeseg_cad.occ.warm" in sys.modules
+
+
+def test_the_warm_up_translates_a_real_two_face_square():
+    from freeseg_cad.occ.warm import READY, warm_step_writer
+
+    assert READY and warm_step_writer()
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
