@@ -306,21 +306,59 @@ def _draw_plots(tmp: Path, man: Manifest, res, ver):
     return draw_plots(tmp, man, res, residual=None if ver is None else _residual_map(ver))
 
 
-def _write_dxf(tmp: Path, seg, zero=(0.0, 0.0, 0.0)) -> None:
-    """``boundaries/Rxx.dxf``: each region's xy outline and holes (ezdxf, mm), at ``xy - zero``."""
+def write_dxf_files(folder: str, ids, kinds, cells, zero=(0.0, 0.0, 0.0)) -> int:
+    """``folder/Rxx.dxf``: each region's xy outline and holes (ezdxf, mm), at ``xy - zero``.
+
+    A job of picklable arguments (a local pool's worker writes into the same temporary OUTDIR).
+
+    Parameters
+    ----------
+    folder : str
+        An existing folder (OUTDIR's ``boundaries``).
+    ids, kinds : sequences of str
+        Per region: its id (``"R01"``, the file's and the layer's name) and kind (its colour).
+    cells : sequence of (outer (k, 2), holes list of (m, 2)) float
+        Per region: its xy rings in the cloud's frame, mm.
+    zero : (3,) float
+        Program zero in cloud coordinates.
+
+    Returns
+    -------
+    int
+        Files written.
+    """
     from .constants import KIND_COLOURS
     from .dxf import write_region_dxf
 
-    (tmp / "boundaries").mkdir()
     dz = np.asarray(zero[:2], float)
-    for r, (outer, holes) in zip(seg.regions, seg.cells, strict=True):
+    for rid, kind, (outer, holes) in zip(ids, kinds, cells, strict=True):
         write_region_dxf(
-            tmp / "boundaries" / f"{r.id}.dxf",
-            r.id,
+            Path(folder) / f"{rid}.dxf",
+            rid,
             np.asarray(outer, float) - dz,
             [np.asarray(h, float) - dz for h in holes],
-            rgb=KIND_COLOURS[r.kind],
+            rgb=KIND_COLOURS[kind],
         )
+    return len(ids)
+
+
+def _start_dxf(tmp: Path, seg, zero, executor) -> list:
+    """``boundaries/Rxx.dxf`` written on a local process pool's worker (beside the STEP translation),
+    or here now (inline, or a cluster whose workers may not see this folder): the job's futures."""
+    import concurrent.futures as cf
+    import concurrent.futures.process  # noqa: F401 - cf.process.BrokenProcessPool
+
+    from .executor import InlineExecutor
+
+    (tmp / "boundaries").mkdir()
+    args = (str(tmp / "boundaries"), [r.id for r in seg.regions], [r.kind for r in seg.regions])
+    args += (list(seg.cells), tuple(zero))
+    if isinstance(executor, cf.ProcessPoolExecutor):
+        try:
+            return [executor.submit(write_dxf_files, *args)]
+        except cf.process.BrokenProcessPool:  # a job before it broke the pool: its gather says which
+            pass
+    return [InlineExecutor().submit(write_dxf_files, *args)]
 
 
 def write_outdir(
@@ -367,13 +405,12 @@ def write_outdir(
     seg = res.segmentation
     ver = None
     with atomic_outdir(out, force=force) as tmp:
-        # the STEP translation runs on the executor while this process writes the DXF, the
-        # programs, the tables and the plots; its texts are gathered before the page (inline it has run)
+        # the STEP translation (and on a local pool the DXF) runs on the executor while this process
+        # writes the programs, the tables and the plots; gathered before the page (inline: done)
         has_regions = seg is not None and bool(seg.regions)
         step_jobs = _start_step(res, solid=solid, executor=executor) if has_regions else None
         if step_jobs is not None:
-            _write_dxf(tmp, seg, program_zero(res))
-            progress(f"wrote boundaries/*.dxf ({len(seg.regions)} containment boundaries)")
+            dxf_jobs = _start_dxf(tmp, seg, program_zero(res), executor)
             if res.cam is not None and res.cam.comparison is not None:
                 (tmp / "toolpaths").mkdir()
                 res.cam.write_gcode(tmp / "toolpaths")
@@ -387,7 +424,11 @@ def write_outdir(
         # the plots need no other file: drawn while the STEP translation may still run on a worker
         drawn = _draw_plots(tmp, man, res, ver) if report else None
         if step_jobs is not None:  # before the page, which links the files it finds
-            texts = _step_files(step_jobs, man)
+            from .executor import gather
+
+            texts = _step_files(step_jobs, man)  # first: a pool broken by OCC names its job
+            gather(dxf_jobs, "the DXF writer")
+            progress(f"wrote boundaries/*.dxf ({len(seg.regions)} containment boundaries)")
             (tmp / "regions").mkdir()
             for name, text in texts.items():
                 (tmp / name).write_text(text, encoding="ascii")
