@@ -7,7 +7,9 @@
 
 For each ``--workers`` value it prints the wall time of the whole command, the stage times the
 manifest records, and the peak memory: the largest single process (``ru_maxrss`` of the descendants)
-and the peak of the sum of the resident sets of the process tree (sampled every 50 ms). Figures, not
+and the peak of the sum of the resident sets of the process tree (sampled every 50 ms), and the CPU
+seconds of the whole tree (the command, the forkserver and its workers; each process' last sample, so
+up to 50 ms of each is missed): on 2 cores the wall time cannot fall below half of it. Figures, not
 tests (issue 13's targets: <= 6 s without tool paths, <= 25 s with, <= 1.5 GB).
 """
 
@@ -48,8 +50,12 @@ def cloud(n: int, folder: Path, scattered: bool = False) -> Path:
     return path
 
 
-def _tree_rss_mb(pid: int) -> float:
-    """Resident set of ``pid`` and all its descendants, MB."""
+_TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def _tree_sample(pid: int, cpu: dict) -> float:
+    """Resident set of ``pid`` and all its descendants, MB; their CPU seconds so far go into ``cpu``
+    (pid -> user + system seconds, the last value seen of each process)."""
     total = 0.0
     todo = [pid]
     while todo:
@@ -59,9 +65,12 @@ def _tree_rss_mb(pid: int) -> float:
                 for line in f:
                     if line.startswith("VmRSS:"):
                         total += int(line.split()[1]) / 1024.0
+            with open(f"/proc/{p}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            cpu[p] = (int(fields[11]) + int(fields[12])) / _TICK
             with open(f"/proc/{p}/task/{p}/children") as f:
                 todo += [int(c) for c in f.read().split()]
-        except (FileNotFoundError, ProcessLookupError):
+        except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
             continue
     return total
 
@@ -84,12 +93,13 @@ def run(path: Path, out: Path, workers: str, toolpaths: bool) -> dict:
         args.append("--no-toolpaths")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     peak = [0.0]
+    cpu: dict = {}
     t0 = time.perf_counter()
     proc = subprocess.Popen(args, env=env, stderr=subprocess.PIPE, text=True)
 
     def sample() -> None:
         while proc.poll() is None:
-            peak[0] = max(peak[0], _tree_rss_mb(proc.pid))
+            peak[0] = max(peak[0], _tree_sample(proc.pid, cpu))
             time.sleep(0.05)
 
     th = threading.Thread(target=sample, daemon=True)
@@ -100,7 +110,13 @@ def run(path: Path, out: Path, workers: str, toolpaths: bool) -> dict:
     if proc.returncode != 0:
         raise SystemExit(f"freeseg failed ({proc.returncode}): {err}")
     m = json.loads((out / "manifest.json").read_text())
-    return {"wall_s": wall, "stages_s": m["timings_s"], "tree_peak_mb": peak[0], "regions": len(m["regions"])}
+    return {
+        "wall_s": wall,
+        "cpu_s": sum(cpu.values()),
+        "stages_s": m["timings_s"],
+        "tree_peak_mb": peak[0],
+        "regions": len(m["regions"]),
+    }
 
 
 def main() -> None:
@@ -121,7 +137,8 @@ def main() -> None:
             r = run(path, work / f"out_{w}", w, a.toolpaths)
             st = ", ".join(f"{k} {v:.2f}" for k, v in r["stages_s"].items())
             print(
-                f"workers {w:>4} run {i + 1}: wall {r['wall_s']:6.2f} s, {r['regions']} regions, "
+                f"workers {w:>4} run {i + 1}: wall {r['wall_s']:6.2f} s (CPU {r['cpu_s']:5.2f} s), "
+                f"{r['regions']} regions, "
                 f"tree peak {r['tree_peak_mb'] / 1024:.2f} GB; stages: {st}"
             )
     big = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0 / 1024.0
