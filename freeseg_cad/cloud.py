@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import io
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -432,8 +433,6 @@ def _parse_table(
     nrows: int | None = None,
 ):
     """Parse numeric text; return ``(array (n, ncol), line numbers, header names or None)``."""
-    import pandas as pd
-
     if offset == 0:
         data, encoding = _decode(data, name)
     else:
@@ -466,10 +465,14 @@ def _parse_table(
         names = [t.strip('"').strip().lower() for t in _split(first[1], hs)]
     slow = _windows_nan(data)  # pandas would read '-1.#IND' as -1 and a comment
     a = None
-    if not slow:
+    # pandas' skiprows miscounts blank lines in files with bare-CR line ends: cut the bytes instead
+    body = memoryview(data)[_after_line(data, header_lines) :] if header_lines else data
+    if not slow and nrows is None and decimal == ".":
+        a = _plain_table(body, encoding, sep)
+    if not slow and a is None:
+        import pandas as pd
+
         try:
-            # pandas' skiprows miscounts blank lines in files with bare-CR line ends: cut the bytes instead
-            body = memoryview(data)[_after_line(data, header_lines) :] if header_lines else data
             df = pd.read_csv(
                 io.BytesIO(body),
                 sep=sep if sep else r"\s+",
@@ -510,6 +513,39 @@ def _parse_table(
         a, lines = _slow_parse(text, name, sep, decimal, header_lines, offset, min_cols, nrows)
         return a, lines, names
     return a, _LineMap(data, encoding, header_lines, offset), names
+
+
+_NOT_PLAIN = re.compile(rb"[^0-9eE+\-. \t\r\n,;]")  # a byte no plain table of numbers holds
+_COMMENT = re.compile(rb"#[^\r\n]*")
+#: Up to this size numpy reads a plain table faster than pandas' import and parse together (1e5 lines:
+#: 0.14 s against 0.4-0.6 s); beyond it pandas' faster parser wins (1e6 lines: 1.4-2.0 s against 0.9-1.2 s).
+PLAIN_MAX_BYTES = 16 * 2**20
+
+
+def _plain_table(body, encoding: str, sep: str | None) -> np.ndarray | None:
+    """The table by numpy's ``loadtxt`` when the text holds nothing but numbers with ``.`` decimals,
+    separators, line ends and ``#`` comments (no header, quote, word or NaN): the common measured cloud,
+    read without importing pandas (0.6 s of a cold command). None for anything else, or when
+    ``loadtxt`` refuses it (uneven rows, empty fields): the pandas reader then decides, as before.
+
+    ``loadtxt`` converts like Python's ``float`` (correctly rounded), as the reference grammar does.
+    """
+    if encoding not in ("utf-8", "utf-8-sig", "latin-1", "ascii") or len(body) > PLAIN_MAX_BYTES:
+        return None
+    raw = bytes(body)
+    if b"#" in raw:  # comments go as in pandas (comment="#"; '-1.#IND' never reaches here)
+        raw = _COMMENT.sub(b"", raw)
+    if _NOT_PLAIN.search(raw) is not None:
+        return None
+    if b"\r" in raw:  # bare-CR or CR-LF line ends: numpy splits on \n only
+        raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # an empty input warns: not this path's to judge
+            a = np.loadtxt(io.StringIO(raw.decode("ascii")), delimiter=sep, comments=None, ndmin=2)
+    except (ValueError, UserWarning):
+        return None
+    return a if a.size else None
 
 
 def _after_line(data: bytes, k: int) -> int:

@@ -88,6 +88,41 @@ def test_text_layouts(tmp_path, pts, name):
     check_read(write(tmp_path, name, TEXT_LAYOUTS[name](pts)), pts)
 
 
+@pytest.mark.parametrize("name", sorted(TEXT_LAYOUTS))
+def test_numpy_and_pandas_read_every_layout_to_the_same_bits(tmp_path, pts, name, monkeypatch):
+    """The plain-table path (numpy's loadtxt, taken for plain numbers) and the pandas path give the
+    same array, bit for bit, and the same line numbers of a fault; only plain tables take the former."""
+    import freeseg_cad.cloud as cloud
+
+    path = write(tmp_path, name, TEXT_LAYOUTS[name](pts))
+    taken = []
+    real = cloud._plain_table
+    monkeypatch.setattr(cloud, "_plain_table", lambda *a: taken.append(real(*a)) or taken[-1])
+    fast = read_cloud(path).points
+    monkeypatch.setattr(cloud, "_plain_table", lambda *a: None)
+    slow = read_cloud(path).points
+    assert np.array_equal(fast, slow)
+    plain = name in ("spaces.txt", "no_final_newline.txt", "tabs.txt", "many_blanks.txt", "commas.txt")
+    plain |= name in ("comma_space.csv", "semicolons.txt", "header.txt", "header_csv.csv", "crlf.xyz")
+    plain |= name in ("cr_only.xyz", "exponents.txt", "exponents_upper.txt", "plus_signs.txt")
+    plain |= name in ("rgb_paper_cmm.txt", "rgb_header.txt", "comment_blank_header.txt")
+    plain |= name in ("comments.txt", "blank_then_comment_first.txt")
+    assert (bool(taken) and taken[-1] is not None) == plain, taken
+
+
+def test_a_plain_cloud_is_read_without_pandas(tmp_path, pts):
+    import subprocess
+    import sys
+
+    path = write(tmp_path, "plain.txt", "x y z\n" + "\n".join(fmt_rows(pts)) + "\n")
+    code = (
+        "import sys; from freeseg_cad.cloud import read_cloud; "
+        f"c = read_cloud({str(path)!r}); print(c.n, 'pandas' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == [str(len(pts)), "False"]
+
+
 def test_header_names_pick_columns(tmp_path, pts):
     """With x, y, z named in the header, the columns are taken by name, not by position."""
     text = "id z x y\n" + "\n".join(
