@@ -26,8 +26,27 @@ _TEXT = ("kind", "region")
 _REWRITE = "rewrite the OUTDIR with `freeseg segment`"
 
 
+def _numbers(a: np.ndarray):
+    """A pyarrow array over a 1-D numpy array's buffer (zero-copy). ``pa.array`` of a numpy array or
+    a list would import pandas (0.4-0.6 s of a cold command) to check whether it is a pandas object."""
+    import pyarrow as pa
+
+    a = np.ascontiguousarray(a)
+    return pa.Array.from_buffers(pa.from_numpy_dtype(a.dtype), len(a), [None, pa.py_buffer(a)])
+
+
+def _strings(words: Sequence[str]):
+    """A pyarrow string array of ``words`` built from its offsets and bytes (no pandas check)."""
+    import pyarrow as pa
+
+    enc = [w.encode() for w in words]
+    offsets = np.concatenate([[0], np.cumsum([len(e) for e in enc])]).astype(np.int32)
+    buffers = [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(enc))]
+    return pa.Array.from_buffers(pa.string(), len(enc), buffers)
+
+
 def points_table(res):
-    """The rows of points.csv as a ``pyarrow.Table`` (zero-copy over the result's arrays)."""
+    """The rows of points.csv as a ``pyarrow.Table`` (over the result's arrays; strided columns copied)."""
     import pyarrow as pa
 
     p = res.cloud.points
@@ -35,30 +54,29 @@ def points_table(res):
     seg = res.segmentation
     # text columns as dictionary arrays: no Python string per row (an object array of names holds
     # the GIL, beside the STEP translation; docs/benchmarks.md)
-    kind = pa.DictionaryArray.from_arrays(pa.array(np.asarray(res.kinds, np.int32)), pa.array(KINDS))
+    kind = pa.DictionaryArray.from_arrays(_numbers(np.asarray(res.kinds, np.int32)), _strings(KINDS))
     if seg is not None:
         region = pa.DictionaryArray.from_arrays(
-            pa.array(np.asarray(seg.point_region, np.int32)),
-            pa.array([r.id for r in seg.regions], pa.string()),
+            _numbers(np.asarray(seg.point_region, np.int32)), _strings([r.id for r in seg.regions])
         )
     else:
-        region = pa.DictionaryArray.from_arrays(pa.array(np.zeros(len(p), np.int32)), pa.array([""]))
-    return pa.table(
-        {
-            "x": p[:, 0],
-            "y": p[:, 1],
-            "z": p[:, 2],
-            "u": res.fit.uv[:, 0],
-            "v": res.fit.uv[:, 1],
-            "K": c.K,
-            "H": c.H,
-            "kind": kind,
-            "region": region,
-            "k1": c.k1,
-            "k2": c.k2,
-            "z_fit": res.fit.z_fit,
-        }
-    )
+        region = pa.DictionaryArray.from_arrays(_numbers(np.zeros(len(p), np.int32)), _strings([""]))
+    columns = {
+        "x": p[:, 0],
+        "y": p[:, 1],
+        "z": p[:, 2],
+        "u": res.fit.uv[:, 0],
+        "v": res.fit.uv[:, 1],
+        "K": c.K,
+        "H": c.H,
+        "kind": kind,
+        "region": region,
+        "k1": c.k1,
+        "k2": c.k2,
+        "z_fit": res.fit.z_fit,
+    }
+    arrays = [v if isinstance(v, pa.Array) else _numbers(np.asarray(v, np.float64)) for v in columns.values()]
+    return pa.Table.from_arrays(arrays, names=list(columns))
 
 
 def write_points_csv(path: Path, table) -> None:

@@ -123,6 +123,22 @@ def test_a_plain_cloud_is_read_without_pandas(tmp_path, pts):
     assert out.split() == [str(len(pts)), "False"]
 
 
+def test_the_points_table_is_built_without_pandas():
+    """points.csv's table from buffers: pa.array / pa.table would import pandas to check types."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, types, numpy as np; from freeseg_cad.points_csv import points_table\n"
+        "n = 5; a = np.arange(n, dtype=float); c = types.SimpleNamespace(K=a, H=a, k1=a, k2=a)\n"
+        "res = types.SimpleNamespace(cloud=types.SimpleNamespace(points=np.c_[a, a, a]), curvature=c,\n"
+        "    kinds=np.zeros(n, int), segmentation=None, fit=types.SimpleNamespace(uv=np.c_[a, a], z_fit=a))\n"
+        "t = points_table(res); print(t.num_rows, t.column('kind')[0], 'pandas' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["5", "convex", "False"]
+
+
 def test_header_names_pick_columns(tmp_path, pts):
     """With x, y, z named in the header, the columns are taken by name, not by position."""
     text = "id z x y\n" + "\n".join(
