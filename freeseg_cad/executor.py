@@ -48,10 +48,9 @@ __all__ = [
     "sigterm_as_interrupt",
 ]
 
-#: Modules the forkserver imports once, so that each worker it forks starts warm (the last one runs
-#: a small STEP translation: OCP's modules and the translator's set-up, ~1.5 s once instead of once
-#: per worker).
-PRELOAD = ("numpy", "scipy.spatial", "scipy.sparse", "shapely", "freeseg_cad.outline", "freeseg_cad.occ.warm")
+#: Modules the forkserver imports once, so that each worker it forks starts warm (not OCP: its 1.3 s
+#: would hold up the first job, the outline, whose worker imports it afterwards: freeseg_cad.occ.warm).
+PRELOAD = ("numpy", "scipy.spatial", "scipy.sparse", "shapely", "freeseg_cad.outline")
 
 
 class WorkerCrashed(RuntimeError):

@@ -343,10 +343,20 @@ def _check_options(boundary, clusters, scallop_mm, work_zero="cloud", work_offse
 
 
 def _timed_outline(cloud: PointCloud, mode: str):
-    """(outline, seconds) of :func:`part_outline` (a job: it may run in a worker)."""
+    """(outline, seconds) of :func:`part_outline` (a job: it may run in a worker). In a pool's
+    worker it then starts readying OpenCascade's STEP writer in the background
+    (:mod:`freeseg_cad.occ.warm`): the same worker, idle by then, takes the STEP job after the
+    segmentation."""
+    import multiprocessing
+
     t0 = time.perf_counter()
     ol = part_outline(cloud, mode=mode)
-    return ol, time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    if multiprocessing.parent_process() is not None:
+        from .occ.warm import warm_in_background
+
+        warm_in_background()
+    return ol, seconds
 
 
 def _outline_beside_fit(ex, cloud: PointCloud, mode: str, smoothing, progress):

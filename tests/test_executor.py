@@ -61,11 +61,11 @@ def _blas_threads() -> int:
     return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
 
 
-def test_detached_submits_hand_over_results_and_errors_and_the_pool_warms_its_workers():
+def test_detached_submits_hand_over_results_and_errors():
     """On a pool, submit_detached returns at once and its future follows the job's (result, error,
-    a dead worker); inline it runs the job at once. The pool's workers start with OCP's modules
-    loaded by the server's preload, and the owner keeps one BLAS thread while the pool is open."""
-    from freeseg_cad.executor import PRELOAD, submit_detached
+    a dead worker); inline it runs the job at once. The owner keeps one BLAS thread while the pool
+    is open."""
+    from freeseg_cad.executor import submit_detached
 
     assert submit_detached(InlineExecutor(), int, "7").result() == 7
     with open_executor(2) as ex:
@@ -73,22 +73,40 @@ def test_detached_submits_hand_over_results_and_errors_and_the_pool_warms_its_wo
         ok, bad = submit_detached(ex, int, "7"), submit_detached(ex, int, "x")
         assert ok.result(timeout=60) == 7
         assert isinstance(bad.exception(timeout=60), ValueError)
-        warm = ex.submit(_ocp_loaded).result(timeout=60)
-        assert warm, "the worker imported OCP itself: the preload did not warm the server"
         dead = submit_detached(ex, os.abort)
         with pytest.raises(WorkerCrashed):
             gather([dead], "the test job")
-    assert "freeseg_cad.occ.warm" in PRELOAD
 
 
-def _ocp_loaded() -> bool:  # runs in a worker: modules it found loaded at its start
-    return "OCP.STEPCAFControl" in sys.modules and "freeseg_cad.occ.warm" in sys.modules
+def _ocp_loaded_within(seconds: float) -> bool:  # runs in a worker: looks at least once
+    from freeseg_cad.occ.warm import LOCK
+
+    end = time.monotonic() + seconds
+    while True:
+        if "OCP.STEPCAFControl" in sys.modules and LOCK.acquire(blocking=False):
+            LOCK.release()  # the warm-up's translation has ended
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(0.05)
 
 
-def test_the_warm_up_translates_a_real_two_face_square():
-    from freeseg_cad.occ.warm import READY, warm_step_writer
+def test_the_outline_job_leaves_its_worker_importing_ocp_for_the_step_job(cloud):
+    """The forkserver preloads no OCP (the outline would wait for it); the worker that ran the
+    outline imports it in the background, so the next job on that worker finds it loaded."""
+    from freeseg_cad.executor import PRELOAD, _context
+    from freeseg_cad.occ.warm import warm_step_writer
+    from freeseg_cad.pipeline import _timed_outline, read
 
-    assert READY and warm_step_writer()
+    assert not any(m.startswith(("OCP", "freeseg_cad.occ")) for m in PRELOAD)
+    assert warm_step_writer()  # a real translation
+    pc = read(cloud)
+    with cf.ProcessPoolExecutor(max_workers=1, mp_context=_context()) as ex:  # one worker: the same
+        assert ex.submit(_ocp_loaded_within, 0.0).result(timeout=60) is False  # fresh: no OCP
+    with cf.ProcessPoolExecutor(max_workers=1, mp_context=_context()) as ex:
+        ol, _ = ex.submit(_timed_outline, pc, "data").result(timeout=120)
+        assert ol is not None
+        assert ex.submit(_ocp_loaded_within, 60.0).result(timeout=120) is True
 
 
 def _alive(pid: int) -> bool:

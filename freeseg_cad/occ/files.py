@@ -68,8 +68,9 @@ def step_texts(
         OpenCascade could not translate or write a file.
     """
     from . import quiet_kernel
+    from .warm import LOCK
 
-    with quiet_kernel():
+    with LOCK, quiet_kernel():  # never beside a warm-up's translation (freeseg_cad.occ.warm)
         return _step_texts(
             surface,
             partition,
