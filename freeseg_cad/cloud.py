@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import io
 import re
+import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -467,7 +468,7 @@ def _parse_table(
     a = None
     # pandas' skiprows miscounts blank lines in files with bare-CR line ends: cut the bytes instead
     body = memoryview(data)[_after_line(data, header_lines) :] if header_lines else data
-    if not slow and nrows is None and decimal == ".":
+    if not slow and nrows is None and decimal == "." and not _pandas_loaded():
         a = _plain_table(body, encoding, sep)
     if not slow and a is None:
         import pandas as pd
@@ -520,6 +521,12 @@ _COMMENT = re.compile(rb"#[^\r\n]*")
 #: Up to this size numpy reads a plain table faster than pandas' import and parse together (1e5 lines:
 #: 0.14 s against 0.4-0.6 s); beyond it pandas' faster parser wins (1e6 lines: 1.4-2.0 s against 0.9-1.2 s).
 PLAIN_MAX_BYTES = 16 * 2**20
+
+
+def _pandas_loaded() -> bool:
+    """Where pandas is loaded already (a long-lived host, a test session) its parser is the faster
+    one; a cold command reads a plain table with numpy and never imports it. Both give the same bits."""
+    return "pandas" in sys.modules
 
 
 def _plain_table(body, encoding: str, sep: str | None) -> np.ndarray | None:

@@ -95,6 +95,7 @@ def test_numpy_and_pandas_read_every_layout_to_the_same_bits(tmp_path, pts, name
     import freeseg_cad.cloud as cloud
 
     path = write(tmp_path, name, TEXT_LAYOUTS[name](pts))
+    monkeypatch.setattr(cloud, "_pandas_loaded", lambda: False)  # as in a cold command
     taken = []
     real = cloud._plain_table
     monkeypatch.setattr(cloud, "_plain_table", lambda *a: taken.append(real(*a)) or taken[-1])

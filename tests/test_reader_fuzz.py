@@ -66,6 +66,16 @@ def reference_outcome(path):
         cloud_module._windows_nan = saved
 
 
+def fast_outcome(path, *, numpy: bool):
+    """read_cloud with the plain-table path (numpy) on, as in a cold command, or off (pandas)."""
+    saved = cloud_module._pandas_loaded
+    cloud_module._pandas_loaded = (lambda: False) if numpy else (lambda: True)
+    try:
+        return outcome(path)
+    finally:
+        cloud_module._pandas_loaded = saved
+
+
 # -- random bytes -------------------------------------------------------------------------------
 @SETTINGS
 @given(data=st.binary(max_size=3000), suffix=st.sampled_from([".txt", ".csv", ".xyz", ".ply", ".npy", ""]))
@@ -178,14 +188,15 @@ def near_valid_text(draw):
 def test_near_valid_text(folder, case, suffix):
     data, word_line, lines = case
     path = put(folder, "near" + suffix, data)
-    res = outcome(path)
+    res = fast_outcome(path, numpy=False)
     ref = reference_outcome(path)
-    # the fast path (pandas) and the reference parser agree on every file
-    if isinstance(res, InputError):
-        assert isinstance(ref, InputError) and str(ref) == str(res), (str(res), str(ref))
-    else:
-        assert isinstance(ref, PointCloud), str(ref)
-        np.testing.assert_array_equal(res.points, ref.points)
+    # the fast paths (numpy's for plain tables, pandas') and the reference parser agree on every file
+    for got in (res, fast_outcome(path, numpy=True)):
+        if isinstance(got, InputError):
+            assert isinstance(ref, InputError) and str(ref) == str(got), (str(got), str(ref))
+        else:
+            assert isinstance(ref, PointCloud), str(ref)
+            np.testing.assert_array_equal(got.points, ref.points)
     if word_line is not None:
         assert isinstance(res, InputError), lines
         assert f": line {word_line}: " in str(res) and "is not a number" in str(res), (str(res), word_line)
