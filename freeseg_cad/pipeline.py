@@ -367,7 +367,7 @@ def _outline_beside_fit(ex, cloud: PointCloud, mode: str, smoothing, progress):
 
     if mode != "data":  # "box" needs no outline job (and a bad mode is refused before any work)
         return part_outline(cloud, mode=mode), 0.0, analyse(cloud, smoothing=smoothing, progress=progress)
-    job = submit_detached(ex, _timed_outline, cloud, mode)  # the pool's server may still be warming
+    job = submit_detached(ex, _timed_outline, cloud, mode)  # the pool's server may still be importing
     try:
         res = analyse(cloud, smoothing=smoothing, progress=progress)
     except Exception:
