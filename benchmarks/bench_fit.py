@@ -80,7 +80,8 @@ def one(kind: str, n: int, workdir: str) -> dict:
     path = os.path.join(workdir, f"{kind}_{n}.txt")
     if not os.path.exists(path):
         _cloud(kind, n, path)
-    import scipy.linalg  # noqa: F401  (imports are not the stages' cost; the cold CLI pays them once)
+    import scipy.interpolate  # noqa: F401  (imports are not the stages' cost; the cold CLI pays them)
+    import scipy.linalg  # noqa: F401
     import scipy.ndimage  # noqa: F401
     import scipy.sparse.linalg  # noqa: F401
     import scipy.spatial  # noqa: F401
