@@ -142,7 +142,7 @@ def estimate_time_s(
 
 
 #: The cut of a raster at spacing ``d`` over an area ``A`` is ``A / d`` long within a few per cent
-#: (0.87-1.01 on the shipped samples); half of that bounds an estimate from below, so a candidate
+#: (0.87-1.01 on the shipped samples); 0.8 of it bounds an estimate from below, so a candidate
 #: whose bound exceeds the best estimate is not estimated until it is asked for.
 CUT_BOUND = 0.8
 MIN_PRUNE_CELLS = 100  # smaller areas: every candidate estimated
@@ -208,13 +208,9 @@ class ToolOptions(Mapping):
         until the bound passes the best estimate."""
         if self._fastest is None:
             key = lambda c: (c.estimate_s, -c.tool.diameter_mm)  # noqa: E731
-            todo = sorted(
-                ((c.bound_s, i, c) for i, c in enumerate(c for cs in self._pending.values() for c in cs)),
-                key=lambda t: t[:2],
-            )
-            for bound, _, c in todo:
-                done = list(self._done.values())
-                if done and bound > min(done, key=key).estimate_s:
+            todo = sorted((c for cs in self._pending.values() for c in cs), key=lambda c: c.bound_s)
+            for c in todo:  # a stable sort: equal bounds in tool and angle order
+                if self._done and c.bound_s > min(d.estimate_s for d in self._done.values()):
                     break
                 self._estimate(c)
                 self._pending[c.tool.id].remove(c)
