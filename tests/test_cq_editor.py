@@ -200,6 +200,32 @@ for _mod in ("PyQt5.QtWidgets", "cq_editor"):
 from freeseg_cad.occ.step import KIND_COLOURS, SOLID_COLOUR  # noqa: E402
 
 
+def _qt_starts() -> str | None:
+    """None where a child process can construct an offscreen QApplication, else what went wrong
+    (a PyQt5 build can import and still crash in the constructor: 5.15.12 did, see pyproject)."""
+    code = "from PyQt5.QtWidgets import QApplication; QApplication(['probe'])"
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    if r.returncode == 0:
+        return None
+    from PyQt5.QtCore import PYQT_VERSION_STR, QT_VERSION_STR
+
+    return (
+        f"PyQt5 {PYQT_VERSION_STR} on Qt {QT_VERSION_STR} cannot construct a QApplication "
+        f"(exit {r.returncode}): {r.stderr.strip()[-500:]}; install a PyQt5 the editor extra allows"
+    )
+
+
+_QT_PROBLEM = _qt_starts()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _qt_must_start():
+    """Each test of this module fails with the probe's message, rather than crashing pytest."""
+    if _QT_PROBLEM:
+        pytest.fail(_QT_PROBLEM)
+
+
 def _start_xvfb():
     """An Xvfb server on a free display (``-displayfd``): (process, ":N"), or None without Xvfb."""
     if os.environ.get("FREESEG_EDITOR_MODE", "window") != "window" or shutil.which("Xvfb") is None:
