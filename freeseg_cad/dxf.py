@@ -18,6 +18,7 @@ trimmed along. Polygons are checked and oriented with shapely.
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -100,20 +101,18 @@ def _oriented(region_id: str, outer, holes):
     return poly, rings
 
 
-def write_region_dxf(
-    path: str | os.PathLike,
+def region_dxf_bytes(
     region_id: str,
     outer,
     holes: Sequence = (),
     *,
     rgb: tuple[float, float, float] | None = None,
-) -> float:
-    """Write a region's xy outline and holes as closed LWPOLYLINEs on a layer named after it.
+) -> tuple[bytes, float]:
+    """A region's xy outline and holes as closed LWPOLYLINEs on a layer named after it: the DXF
+    file's bytes (ASCII DXF R2010) and the polygon's area.
 
     Parameters
     ----------
-    path : path-like
-        The ``.dxf`` file (replaced if it exists; written through a temporary file beside it).
     region_id : str
         ``"R01"``: the layer's name (a valid DXF table name: no ``<>/\\":;?*|=`` characters).
     outer : (k, 2) float
@@ -126,6 +125,8 @@ def write_region_dxf(
 
     Returns
     -------
+    bytes
+        The file's content.
     float
         The polygon's area in mm², outer minus holes, as computed (shapely) from the coordinates
         written: the manifest's ``area_xy_mm2``.
@@ -136,8 +137,6 @@ def write_region_dxf(
         A ring that is not (k, 2) finite points, has fewer than three distinct points, or a
         polygon that is not valid (self-intersecting, a hole outside the outer ring, ...); a
         region id that cannot name a layer.
-    ExportError
-        The file cannot be written.
     """
     import ezdxf
     from ezdxf import colors
@@ -156,17 +155,41 @@ def write_region_dxf(
         msp.add_lwpolyline(
             ring.tolist(), format="xy", close=True, dxfattribs={"layer": region_id, "color": colors.BYLAYER}
         )
+    text = io.StringIO()
+    doc.write(text)  # what Drawing.saveas writes, in its encoding and error handler
+    return text.getvalue().encode(doc.output_encoding, errors="dxfreplace"), float(poly.area)
+
+
+def write_region_dxf(
+    path: str | os.PathLike,
+    region_id: str,
+    outer,
+    holes: Sequence = (),
+    *,
+    rgb: tuple[float, float, float] | None = None,
+) -> float:
+    """Write :func:`region_dxf_bytes` to ``path`` (replaced if it exists; written through a temporary
+    file beside it); the polygon's area in mm².
+
+    Raises
+    ------
+    ValueError
+        As :func:`region_dxf_bytes`.
+    ExportError
+        The file cannot be written.
+    """
+    data, area = region_dxf_bytes(region_id, outer, holes, rgb=rgb)
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        doc.saveas(tmp)
+        tmp.write_bytes(data)
         os.replace(tmp, path)
     except OSError as exc:
         raise ExportError(f"cannot write {path}: {exc}") from exc
     finally:
         if tmp.exists():
             tmp.unlink()
-    return float(poly.area)
+    return area
 
 
 def read_region_dxf(path: str | os.PathLike) -> RegionOutline:

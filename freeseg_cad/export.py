@@ -19,7 +19,7 @@ import numpy as np
 from .areas import surface_area
 from .constants import KINDS
 from .errors import ExportError
-from .executor import sigterm_as_interrupt
+from .executor import signals_deferred, sigterm_as_interrupt
 from .manifest import Manifest, RegionRecord, jsonable
 from .points_csv import points_table, write_points_csv
 from .sheet import write_setup_sheet
@@ -65,33 +65,49 @@ def _existing_ancestor(out: Path) -> Path:
 
 @contextmanager
 def atomic_outdir(outdir: str | Path, *, force: bool = False):
-    """Yield a temporary folder; on success move it to ``outdir``; on any failure remove it."""
+    """Yield a temporary folder; on success move it to ``outdir``; on any failure remove it.
+
+    The temporary folder's creation and the publication (the renames that put it in place of an
+    existing OUTDIR) hold SIGINT and SIGTERM (:func:`~freeseg_cad.executor.signals_deferred`): an
+    interruption there takes effect once they are done, so it never leaves the folder behind, nor
+    OUTDIR moved away and not replaced.
+    """
     out = check_outdir_target(outdir, force=force)
     parent = _existing_ancestor(out)  # the temporary folders live here, on the same file system
     with sigterm_as_interrupt():  # so the cleanup below runs
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-tmp-", dir=parent))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private (0700); OUTDIR is an ordinary folder
+        tmp = None
         try:
+            with signals_deferred():
+                tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-tmp-", dir=parent))
+                umask = os.umask(0)
+                os.umask(umask)
+                os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private (0700); OUTDIR is ordinary
             yield tmp
             check_outdir_target(out, force=force)
-            out.resolve().parent.mkdir(parents=True, exist_ok=True)
-            old = None
-            if out.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-old-", dir=parent))
-                os.rename(out, old / "prev")
-            try:
-                os.rename(tmp, out)
-            except OSError:
-                if old is not None:
-                    os.rename(old / "prev", out)
-                raise
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
+            with signals_deferred():
+                _publish(tmp, out, parent)
         except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
             raise
+
+
+def _publish(tmp: Path, out: Path, parent: Path) -> None:
+    """Move ``tmp`` to ``out``, replacing an existing ``out`` (restored if the move fails)."""
+    out.resolve().parent.mkdir(parents=True, exist_ok=True)
+    old = None
+    if out.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.freeseg-old-", dir=parent))
+        os.rename(out, old / "prev")
+    try:
+        os.rename(tmp, out)
+    except OSError:
+        if old is not None:
+            os.rename(old / "prev", out)
+            old.rmdir()
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _region_records(res) -> tuple:
@@ -306,15 +322,15 @@ def _draw_plots(tmp: Path, man: Manifest, res, ver):
     return draw_plots(tmp, man, res, residual=None if ver is None else _residual_map(ver))
 
 
-def write_dxf_files(folder: str, ids, kinds, cells, zero=(0.0, 0.0, 0.0)) -> int:
-    """``folder/Rxx.dxf``: each region's xy outline and holes (ezdxf, mm), at ``xy - zero``.
+def region_dxf_files(ids, kinds, cells, zero=(0.0, 0.0, 0.0)) -> dict[str, bytes]:
+    """``boundaries/Rxx.dxf``: each region's xy outline and holes (ezdxf, mm), at ``xy - zero``.
 
-    A job of picklable arguments (a local pool's worker writes into the same temporary OUTDIR).
+    A job of picklable arguments that writes nothing: the owner writes the files it returns, so that
+    a worker never touches the temporary OUTDIR (an interrupted run removes it while workers may
+    still be running).
 
     Parameters
     ----------
-    folder : str
-        An existing folder (OUTDIR's ``boundaries``).
     ids, kinds : sequences of str
         Per region: its id (``"R01"``, the file's and the layer's name) and kind (its colour).
     cells : sequence of (outer (k, 2), holes list of (m, 2)) float
@@ -324,41 +340,39 @@ def write_dxf_files(folder: str, ids, kinds, cells, zero=(0.0, 0.0, 0.0)) -> int
 
     Returns
     -------
-    int
-        Files written.
+    dict
+        ``{"boundaries/R01.dxf": bytes, ...}`` in region order.
     """
     from .constants import KIND_COLOURS
-    from .dxf import write_region_dxf
+    from .dxf import region_dxf_bytes
 
     dz = np.asarray(zero[:2], float)
+    out = {}
     for rid, kind, (outer, holes) in zip(ids, kinds, cells, strict=True):
-        write_region_dxf(
-            Path(folder) / f"{rid}.dxf",
+        out[f"boundaries/{rid}.dxf"] = region_dxf_bytes(
             rid,
             np.asarray(outer, float) - dz,
             [np.asarray(h, float) - dz for h in holes],
             rgb=KIND_COLOURS[kind],
-        )
-    return len(ids)
+        )[0]
+    return out
 
 
-def _start_dxf(tmp: Path, seg, zero, executor) -> list:
-    """``boundaries/Rxx.dxf`` written on a local process pool's worker (beside the STEP translation),
-    or here now (inline, or a cluster whose workers may not see this folder): the job's futures."""
+def _start_dxf(seg, zero, executor) -> list:
+    """:func:`region_dxf_files` on a local process pool's worker (beside the STEP translation), or
+    here now (inline, or a cluster): the job's futures."""
     import concurrent.futures as cf
     import concurrent.futures.process  # noqa: F401 - cf.process.BrokenProcessPool
 
     from .executor import InlineExecutor
 
-    (tmp / "boundaries").mkdir()
-    args = (str(tmp / "boundaries"), [r.id for r in seg.regions], [r.kind for r in seg.regions])
-    args += (list(seg.cells), tuple(zero))
+    args = ([r.id for r in seg.regions], [r.kind for r in seg.regions], list(seg.cells), tuple(zero))
     if isinstance(executor, cf.ProcessPoolExecutor):
         try:
-            return [executor.submit(write_dxf_files, *args)]
+            return [executor.submit(region_dxf_files, *args)]
         except cf.process.BrokenProcessPool:  # a job before it broke the pool: its gather says which
             pass
-    return [InlineExecutor().submit(write_dxf_files, *args)]
+    return [InlineExecutor().submit(region_dxf_files, *args)]
 
 
 def write_outdir(
@@ -410,7 +424,7 @@ def write_outdir(
         has_regions = seg is not None and bool(seg.regions)
         step_jobs = _start_step(res, solid=solid, executor=executor) if has_regions else None
         if step_jobs is not None:
-            dxf_jobs = _start_dxf(tmp, seg, program_zero(res), executor)
+            dxf_jobs = _start_dxf(seg, program_zero(res), executor)
             if res.cam is not None and res.cam.comparison is not None:
                 (tmp / "toolpaths").mkdir()
                 res.cam.write_gcode(tmp / "toolpaths")
@@ -427,7 +441,9 @@ def write_outdir(
             from .executor import gather
 
             texts = _step_files(step_jobs, man)  # first: a pool broken by OCC names its job
-            gather(dxf_jobs, "the DXF writer")
+            (tmp / "boundaries").mkdir()
+            for name, data in gather(dxf_jobs, "the DXF writer")[0].items():
+                (tmp / name).write_bytes(data)
             progress(f"wrote boundaries/*.dxf ({len(seg.regions)} containment boundaries)")
             (tmp / "regions").mkdir()
             for name, text in texts.items():

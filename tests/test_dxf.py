@@ -48,6 +48,26 @@ def test_square_with_holes_closed_form(tmp_path):
     assert back.area_xy_mm2 == pytest.approx(area, rel=1e-12)
 
 
+def test_the_dxf_job_returns_the_files_and_writes_nothing(tmp_path, monkeypatch):
+    """The job a worker runs (export.region_dxf_files): the files' bytes by OUTDIR name, at the
+    program zero, read back as the rings given; nothing written in the current folder."""
+    from freeseg_cad.export import region_dxf_files
+
+    monkeypatch.chdir(tmp_path)
+    zero = (10.0, 20.0, 5.0)
+    files = region_dxf_files(["R01", "R02"], ["convex", "saddle"], [(SQUARE, [HOLE]), (HOLE2, [])], zero)
+    assert list(files) == ["boundaries/R01.dxf", "boundaries/R02.dxf"] and not any(tmp_path.iterdir())
+    for name, data in files.items():
+        (tmp_path / name.split("/")[1]).write_bytes(data)
+    one, two = read_region_dxf(tmp_path / "R01.dxf"), read_region_dxf(tmp_path / "R02.dxf")
+    assert one.layer == "R01" and len(one.holes) == 1 and two.layer == "R02" and not two.holes
+    assert one.area_xy_mm2 == pytest.approx(100 * 100 - 20 * 30, rel=1e-12)
+    assert np.asarray(two.outer).min(axis=0) == pytest.approx([50.0, 40.0])  # HOLE2 at (60, 60) - zero
+    assert ezdxf.readfile(tmp_path / "R02.dxf").layers.get("R02").rgb == tuple(
+        int(round(255 * c)) for c in KIND_COLOURS["saddle"]
+    )
+
+
 def _star(n: int, seed: int, r0: float):
     """A star-shaped (hence simple) polygon around (50, 50): radii in [r0, 40] mm."""
     rng = np.random.default_rng(seed)
