@@ -46,11 +46,24 @@ __all__ = [
     "gather",
     "submit_detached",
     "sigterm_as_interrupt",
+    "signals_deferred",
 ]
 
 #: Modules the forkserver imports once, so that each worker it forks starts warm (not OCP: its 1.3 s
-#: would hold up the first job, the outline, whose worker imports it afterwards: freeseg_cad.occ.warm).
-PRELOAD = ("numpy", "scipy.spatial", "scipy.sparse", "shapely", "freeseg_cad.outline")
+#: would hold up the first job, the outline, whose worker imports it afterwards: freeseg_cad.occ.warm),
+#: the first the hook that keeps a worker abandoned at its start quiet (freeseg_cad.worker_start).
+PRELOAD = (
+    "freeseg_cad.worker_start",
+    "numpy",
+    "scipy.spatial",
+    "scipy.sparse",
+    "shapely",
+    "freeseg_cad.outline",
+)
+#: The warning filter of the helper processes multiprocessing starts here (the resource tracker, the
+#: forkserver and its workers): after an interruption the tracker removes the pool's semaphores, as it
+#: should, and would warn the user about them in the terminal.
+QUIET_TRACKER = "ignore::UserWarning:multiprocessing.resource_tracker"
 
 
 class WorkerCrashed(RuntimeError):
@@ -137,16 +150,27 @@ def _context():
     return mp.get_context("spawn")
 
 
-def _kill_pool(ex: cf.ProcessPoolExecutor) -> None:
-    """Kill a process pool's workers now (Python < 3.14 has no public way) and shut it down."""
+def _kill_pool(ex: cf.ProcessPoolExecutor, *, patience_s: float = 5.0) -> None:
+    """Kill a process pool's workers now (Python < 3.14 has no public way) and shut it down, waiting
+    at most ``patience_s`` for either.
+
+    The shutdown takes the pool's lock, which a thread starting a worker holds until the forkserver
+    answers, and which an interruption can leave taken (a signal between a lock's acquisition and
+    the ``with`` block that releases it): it runs in a daemon thread, so that a Ctrl-C never hangs
+    here (the workers are killed first, and die with their owner in any case).
+    """
     procs = list((getattr(ex, "_processes", None) or {}).values())
     for p in procs:
         with contextlib.suppress(Exception):
             p.kill()
-    ex.shutdown(wait=False, cancel_futures=True)
+    closer = threading.Thread(
+        target=ex.shutdown, kwargs={"wait": False, "cancel_futures": True}, daemon=True, name="freeseg-close"
+    )
+    closer.start()
+    closer.join(timeout=patience_s)
     for p in procs:
         with contextlib.suppress(Exception):
-            p.join(timeout=5)
+            p.join(timeout=patience_s)
 
 
 @contextlib.contextmanager
@@ -173,10 +197,16 @@ def open_executor(workers=1):
         with _dask_executor(w) as ex:
             yield ex
         return
-    # one BLAS thread per worker: the workers are the parallelism (they inherit the server's env)
+    # one BLAS thread per worker: the workers are the parallelism (they inherit the server's env);
+    # and the helper processes quiet about what an interruption leaves to the resource tracker
     saved = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    os.environ.update({k: "1" for k in saved})
+    saved["PYTHONWARNINGS"] = os.environ.get("PYTHONWARNINGS")
+    os.environ.update({k: "1" for k in saved if k != "PYTHONWARNINGS"})
+    os.environ["PYTHONWARNINGS"] = ",".join(v for v in (saved["PYTHONWARNINGS"], QUIET_TRACKER) if v)
     try:
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
         ctx = _context()
         ex = cf.ProcessPoolExecutor(
             max_workers=w, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
@@ -299,3 +329,29 @@ def sigterm_as_interrupt():
         yield
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+@contextlib.contextmanager
+def signals_deferred():
+    """SIGINT and SIGTERM held for the block (a few system calls that must not be cut in two): one
+    that comes meanwhile is raised again at its end, to the handler in place before it. In the main
+    thread (Python runs signal handlers there, whichever thread the kernel chose); elsewhere a no-op.
+    """
+    held: list[int] = []
+
+    def hold(signum, frame):
+        held.append(signum)
+
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    try:
+        old = [signal.signal(s, hold) for s in sigs]
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in zip(sigs, old, strict=True):
+            signal.signal(s, h)
+    if held:
+        signal.raise_signal(held[0])
