@@ -108,3 +108,28 @@ def test_knot_spacing_follows_the_measured_area():
     assert grid.h[0] == pytest.approx(expected, rel=0.06) and grid.h[1] == pytest.approx(expected, rel=0.06)
     square = choose_knots(rng.uniform(0, 100, n), rng.uniform(0, 100, n), FitOptions())
     assert square.h[0] == pytest.approx(1.5 * np.sqrt(1e4 / n), rel=0.06)  # spans: 3 fewer, as on grids
+
+
+@pytest.mark.parametrize("round_part", [False, True])
+def test_the_density_scaling_cuts_the_iterations_of_light_smoothing(round_part, monkeypatch):
+    """Random samples vary the density from cell to cell: the separable preconditioner scaled to the
+    system's diagonal converges in fewer iterations than the plain one, to the same coefficients."""
+    import freeseg_cad.fit_normal as fn
+
+    rng = np.random.default_rng(5)
+    n = 20000
+    x, y = _disc_points(n, rng) if round_part else (rng.uniform(0, 40, n), rng.uniform(0, 40, n))
+    z = 0.02 * (x - 45) ** 2 - 0.01 * (y + 25) ** 2 + np.sin(x / 3) + rng.normal(0, 0.0035, x.size)
+    grid = choose_knots(x, y, FitOptions())
+    mus = [(0.1, 0.1), (1.0, 1.0)]
+    scaled = _Model.build(grid, x, y, z)
+    C = scaled.solve(mus, tol=1e-8)
+    s = scaled.solver._factors(mus[1])[4][scaled.solver.pen.active]
+    assert np.percentile(s, 1) < 0.95 and np.percentile(s, 99) > 1.05  # the density does vary
+    monkeypatch.setattr(fn, "_density_scaling", lambda da, dx, dy, strip: np.ones_like(da))
+    plain = _Model.build(grid, x, y, z)
+    C0 = plain.solve(mus, tol=1e-8)
+    its, its0 = scaled.solver.iterations[-1], plain.solver.iterations[-1]
+    assert its < 0.85 * its0, (its, its0)
+    for k in range(len(mus)):  # both stop at a relative residual of 1e-8: within 0.1 µm at μ = 0.1
+        assert np.abs(evaluate(grid, C[k], x, y) - evaluate(grid, C0[k], x, y)).max() < 1e-4
