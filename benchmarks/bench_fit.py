@@ -2,13 +2,16 @@
 and the kinds against the exact ones; optionally the cold CLI (`freeseg segment --no-toolpaths`).
 
     python benchmarks/bench_fit.py                      # scattered 1e4, 1e5, 1e6 and the 1e6 grid
-    python benchmarks/bench_fit.py --sizes s1e5,g1e6    # s: scattered, g: grid
+    python benchmarks/bench_fit.py --sizes s1e5,g1e6    # s: scattered, g: grid, d: scattered over a
+                                                        # round part (disc outline, 100 mm)
     python benchmarks/bench_fit.py --sizes s1e5 --cli   # and `freeseg segment CLOUD --no-toolpaths`
                                                         # (--cli-outline box: the bounding box)
     python benchmarks/bench_fit.py --repeat 2           # each size twice (the host's load varies)
 
 Each size runs in its own process (its peak memory, ru_maxrss, is its own), on the `paper` workpiece with
-3.5 µm noise, written as a text cloud and read back as `freeseg segment` reads it. Wall seconds and, in
+3.5 µm noise, written as a text cloud by another process and read back as `freeseg segment` reads it
+(a process that has made the cloud itself fits 0.5-1 s slower at 1e5: its heap and caches are not
+those of a command that reads a file). Wall seconds and, in
 brackets, this process' CPU seconds (less sensitive to other tenants of the host, but not to cache
 contention); the load average before and after each run. Figures, not tests.
 """
@@ -24,7 +27,12 @@ import tempfile
 import time
 
 STAGES = ("read", "fit", "curvature")
-TARGETS_S = {("scattered", 100_000): 2.0, ("scattered", 1_000_000): 10.0}
+TARGETS_S = {
+    ("scattered", 100_000): 2.0,
+    ("scattered", 1_000_000): 10.0,
+    ("disc", 100_000): 2.0,
+    ("disc", 1_000_000): 10.0,
+}
 
 
 def _cloud(kind: str, n: int, path: str) -> int:
@@ -38,6 +46,8 @@ def _cloud(kind: str, n: int, path: str) -> int:
     if kind == "grid":
         m = int(round(np.sqrt(n)))
         pts = sample_points(wp, pitch_mm=100.0 / (m - 1), noise_mm=0.0035, seed=1)
+    elif kind == "disc":
+        pts = sample_points(wp, pattern="scattered", outline="disc", n_points=n, noise_mm=0.0035, seed=1)
     else:
         pts = sample_points(wp, scattered=True, n_points=n, noise_mm=0.0035, seed=1)
     with open(path, "w") as f:
@@ -78,8 +88,9 @@ def one(kind: str, n: int, workdir: str) -> dict:
     import resource
 
     path = os.path.join(workdir, f"{kind}_{n}.txt")
-    if not os.path.exists(path):
-        _cloud(kind, n, path)
+    if not os.path.exists(path):  # made by another process: the one timed only imports, as the CLI
+        cmd = [sys.executable, __file__, "--make", f"{kind}:{n}", "--workdir", workdir]
+        subprocess.run(cmd, check=True)
     import scipy.interpolate  # noqa: F401  (imports are not the stages' cost; the cold CLI pays them)
     import scipy.linalg  # noqa: F401
     import scipy.ndimage  # noqa: F401
@@ -119,8 +130,13 @@ def main() -> None:
     ap.add_argument("--cli", action="store_true", help="also time `freeseg segment CLOUD --no-toolpaths`")
     ap.add_argument("--cli-outline", default="data", choices=("data", "box"), help="the CLI's --outline")
     ap.add_argument("--one", help=argparse.SUPPRESS)
+    ap.add_argument("--make", help=argparse.SUPPRESS)
     ap.add_argument("--workdir", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.make:
+        kind, n = a.make.split(":")
+        _cloud(kind, int(float(n)), os.path.join(a.workdir, f"{kind}_{int(float(n))}.txt"))
+        return
     if a.one:
         kind, n = a.one.split(":")
         print(json.dumps(one(kind, int(float(n)), a.workdir)))
@@ -128,7 +144,7 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as wd:
         for spec in a.sizes.split(","):
-            kind = {"s": "scattered", "g": "grid"}[spec[0]]
+            kind = {"s": "scattered", "g": "grid", "d": "disc"}[spec[0]]
             n = int(float(spec[1:]))
             for _ in range(a.repeat):
                 cmd = [sys.executable, __file__, "--one", f"{kind}:{n}", "--workdir", wd]
