@@ -133,3 +133,24 @@ def test_the_density_scaling_cuts_the_iterations_of_light_smoothing(round_part, 
     assert its < 0.85 * its0, (its, its0)
     for k in range(len(mus)):  # both stop at a relative residual of 1e-8: within 0.1 µm at μ = 0.1
         assert np.abs(evaluate(grid, C[k], x, y) - evaluate(grid, C0[k], x, y)).max() < 1e-4
+
+
+def test_the_strip_band_solves_the_strip_system():
+    """The strip along a round part's outline, ordered into a band (reverse Cuthill-McKee) and
+    factorised by LAPACK, solves the strip's rows and columns of the system matrix (SuperLU reference);
+    its band is far narrower than the strip."""
+    rng = np.random.default_rng(6)
+    x, y = _disc_points(8000, rng)
+    z = 0.02 * (x - 45) ** 2 + np.sin(y / 4) + rng.normal(0, 0.0035, x.size)
+    model = _Model.build(choose_knots(x, y, FitOptions()), x, y, z)
+    solver = model.solver
+    strip = solver.strip
+    assert strip.size > 500 and solver._band.bw < strip.size / 10
+    for mu in (1.0, 1000.0):
+        A_s = solver.matrix((mu, mu))[strip][:, strip].tocsc()
+        b = rng.standard_normal(strip.size)
+        got = solver._factors((mu, mu))[3].solve(b)
+        ref = splu(A_s).solve(b)
+        res, res_ref = np.abs(A_s @ got - b).max(), np.abs(A_s @ ref - b).max()
+        assert res < max(10 * res_ref, 1e-12 * np.abs(b).max()), (res, res_ref)
+        assert np.abs(got - ref).max() < 1e-6 * np.abs(ref).max()  # the strip's condition, ~1e8 at μ = 1
