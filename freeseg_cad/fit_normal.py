@@ -239,28 +239,25 @@ class RestrictedPenalty:
             for k, (bx, by) in enumerate(((px, gy), (gx, py), (px, py))):
                 out[k] = bx[:, None, :, None] * by[None, :, None, :]
             return out
-        for c0 in range(min(9, m0)):
-            for c1 in range(min(9, m1)):
-                E = np.zeros((1, m0, m1))
-                E[0, c0::9, c1::9] = 1.0
-                E[0] *= self.active
-                T = np.stack(self.apply(E))[:, 0]
-                for di in range(-4, 5):
-                    i0 = c0 + di
-                    a0 = 0 if i0 >= 0 else -(-i0 // 9)  # first member whose neighbour is in range
-                    rows = np.arange(c0 + 9 * a0, m0, 9)
-                    rows = rows[rows + di < m0]
-                    if not rows.size:
-                        continue
-                    for dj in range(-4, 5):
-                        j0 = c1 + dj
-                        b0 = 0 if j0 >= 0 else -(-j0 // 9)
-                        cols = np.arange(c1 + 9 * b0, m1, 9)
-                        cols = cols[cols + dj < m1]
-                        if cols.size:
-                            out[:, di + 4, dj + 4, rows[:, None], cols[None, :]] = T[
-                                :, (rows + di)[:, None], (cols + dj)[None, :]
-                            ]
+
+        def nearest(c: int, m: int):  # per index: the offset from the member c + 9k within 4 of it
+            idx = np.arange(m)
+            d = (idx - c + 4) % 9 - 4
+            ok = (idx - d >= 0) & (idx - d < m)
+            return idx[ok], d[ok], idx[ok] - d[ok]
+
+        n1 = min(9, m1)
+        for c0 in range(min(9, m0)):  # the 9 sets of a row of sets at once
+            E = np.zeros((n1, m0, m1))
+            for c1 in range(n1):
+                E[c1, c0::9, c1::9] = 1.0
+            E *= self.active
+            T = np.stack(self.apply(E))  # (3, n1, m0, m1)
+            ri, di, si = nearest(c0, m0)  # response row, offset, the set member's row
+            for c1 in range(n1):
+                rj, dj, sj = nearest(c1, m1)
+                T1 = T[:, c1][:, ri[:, None], rj[None, :]]
+                out[:, di[:, None] + 4, dj[None, :] + 4, si[:, None], sj[None, :]] = T1
         if not self.full:
             out *= self.active
         return out

@@ -154,3 +154,21 @@ def test_the_strip_band_solves_the_strip_system():
         res, res_ref = np.abs(A_s @ got - b).max(), np.abs(A_s @ ref - b).max()
         assert res < max(10 * res_ref, 1e-12 * np.abs(b).max()), (res, res_ref)
         assert np.abs(got - ref).max() < 1e-6 * np.abs(ref).max()  # the strip's condition, ~1e8 at μ = 1
+
+
+@pytest.mark.parametrize("round_part", [False, True])
+def test_the_penalty_stencils_are_the_penalty_operator(round_part):
+    """The three penalty terms' stencils, as sparse matrices, multiply like the operator they are
+    read off (restricted to a round part's coefficients, or the box's Kronecker products)."""
+    rng = np.random.default_rng(7)
+    n = 6000
+    x, y = _disc_points(n, rng) if round_part else (rng.uniform(0, 40, n), rng.uniform(0, 40, n))
+    z = np.sin(x / 3) + rng.normal(0, 0.0035, x.size)
+    pen = _Model.build(choose_knots(x, y, FitOptions()), x, y, z).solver.pen
+    assert pen.full != round_part
+    V = rng.standard_normal((1,) + pen.active.shape) * pen.active
+    T = pen.apply(V)
+    for S, t in zip(pen.stencils(), T, strict=True):
+        got = (_stencil_csr(S) @ V.ravel()).reshape(pen.active.shape)
+        want = t[0] * pen.active
+        assert np.abs(got - want).max() < 1e-12 * np.abs(want).max()
