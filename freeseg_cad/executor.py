@@ -313,6 +313,22 @@ def gather(futures, what) -> list:
 
 
 @contextlib.contextmanager
+def _main_thread_handlers(handlers: dict):
+    """``handlers`` ({signal: handler}) in place for the block, the previous ones restored after it;
+    in the main thread (where Python runs signal handlers); elsewhere a no-op."""
+    try:
+        old = {s: signal.signal(s, h) for s, h in handlers.items()}
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+@contextlib.contextmanager
 def sigterm_as_interrupt():
     """SIGTERM raises KeyboardInterrupt inside the block (in the main thread; elsewhere a no-op), so
     the cleanup that kills workers and removes temporary output runs as on a Ctrl-C."""
@@ -320,15 +336,8 @@ def sigterm_as_interrupt():
     def handler(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")
 
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
+    with _main_thread_handlers({signal.SIGTERM: handler}):
         yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 @contextlib.contextmanager
@@ -342,16 +351,7 @@ def signals_deferred():
     def hold(signum, frame):
         held.append(signum)
 
-    sigs = (signal.SIGINT, signal.SIGTERM)
-    try:
-        old = [signal.signal(s, hold) for s in sigs]
-    except ValueError:  # not the main thread
+    with _main_thread_handlers({signal.SIGINT: hold, signal.SIGTERM: hold}):
         yield
-        return
-    try:
-        yield
-    finally:
-        for s, h in zip(sigs, old, strict=True):
-            signal.signal(s, h)
     if held:
         signal.raise_signal(held[0])

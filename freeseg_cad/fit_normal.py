@@ -270,7 +270,7 @@ def _density_scaling(da: np.ndarray, dx: np.ndarray, dy: np.ndarray, strip: np.n
     ``S⁻¹ K S⁻¹``, so that the preconditioner follows the local sample density (random samples vary
     it by tens of per cent from cell to cell; with light smoothing the data terms dominate ``A``): a
     quarter fewer conjugate-gradient iterations there. 1 where ``A`` has no diagonal (inactive) and
-    on the ``strip`` (flat indices), which the strip's exact LU preconditions."""
+    on the ``strip`` (flat indices), which the strip's exact factor preconditions."""
     dk = np.outer(dx, dy)
     ok = da > 0
     s = np.where(ok, np.sqrt(np.maximum(dk, 1e-300) / np.where(ok, da, 1.0)), 1.0)
@@ -389,7 +389,7 @@ class PenalisedSolver:
 
     def _factors(self, mu: tuple[float, float]):
         """The system matrix, banded Cholesky factors of both axes of the separable-density system,
-        the strip's LU and the density scaling (:func:`_density_scaling`), for one μ (cached)."""
+        the strip's banded factor and the density scaling (:func:`_density_scaling`), for one μ (cached)."""
         key = (float(mu[0]), float(mu[1]))
         if key in self._cache:
             return self._cache[key]
@@ -414,11 +414,11 @@ class PenalisedSolver:
         kx, ky = pen.gx + lx * pen.Px.toarray(), pen.gy + ly * pen.Py.toarray()
         cx = cholesky_banded(_banded_upper(kx, PENALTY_ORDER), check_finite=False)
         cy = cholesky_banded(_banded_upper(ky, PENALTY_ORDER), check_finite=False)
-        lu = self._band.factor(data) if self.strip.size else None
+        band = self._band.factor(data) if self.strip.size else None
         sc = _density_scaling(A.diagonal().reshape(self.shape), np.diagonal(kx), np.diagonal(ky), self.strip)
         if len(self._cache) > 8:
             self._cache.clear()
-        self._cache[key] = (A, cx, cy, lu, sc)
+        self._cache[key] = (A, cx, cy, band, sc)
         return self._cache[key]
 
     def apply(self, V: np.ndarray, facs: list) -> np.ndarray:
@@ -432,12 +432,12 @@ class PenalisedSolver:
         from scipy.linalg.lapack import dpbtrs
 
         out = np.empty_like(R)
-        for k, (_, cx, cy, lu, sc) in enumerate(facs):
+        for k, (_, cx, cy, band, sc) in enumerate(facs):
             Y = dpbtrs(cx, np.asfortranarray(R[k] * sc))[0]  # along x: B is (m0, m1)
             Y = dpbtrs(cy, Y.T, overwrite_b=1)[0].T * sc  # along y: B is (m1, m0), Fortran order = Y's
-            if lu is not None:
+            if band is not None:
                 Y = np.ascontiguousarray(Y) * self.mask
-                Y.ravel()[self.strip] += lu.solve(R[k].ravel()[self.strip])
+                Y.ravel()[self.strip] += band.solve(R[k].ravel()[self.strip])
             out[k] = Y
         return out
 
