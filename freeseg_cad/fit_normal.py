@@ -54,8 +54,9 @@ class NormalEquations:
     grid : KnotGrid
     counts : (sx, sy) int
         Points per knot cell.
-    gram_stencil : (7, 7, m0, m1) float
-        ``B^T B`` over the coefficient grid as its coupling stencil (see :func:`_stencil_pattern`).
+    gram_stencil : (m0, m1, 7, 7) float
+        ``B^T B`` over the coefficient grid as its stencil-last coupling array (see
+        :func:`coupling_pattern`).
     rhs : (m0, m1) float
         ``B^T z``, mm.
     zz : float
@@ -81,31 +82,33 @@ def supported(cells: np.ndarray) -> np.ndarray:
     return out
 
 
-def _stencil_pattern(w: int, m0: int, m1: int):
-    """Where a (w, w, m0, m1) coupling stencil of reach ``r = (w - 1) / 2`` (``S[di+r, dj+r, i, j]``
-    couples coefficient (i, j) to (i+di, j+dj)) lands in CSR: every in-range entry, rows in row-major
-    order, their columns sorted. Returns (the entries' flat indices into ``S``, column indices,
-    indptr)."""
-    r = (w - 1) // 2
-    d = np.arange(-r, r + 1)
-    I = np.arange(m0)[:, None, None, None] + d[None, None, :, None]  # noqa: E741
-    J = np.arange(m1)[None, :, None, None] + d[None, None, None, :]
-    ok = np.broadcast_to((I >= 0) & (I < m0) & (J >= 0) & (J < m1), (m0, m1, w, w))
-    cols = np.broadcast_to(I * m1 + J, (m0, m1, w, w))[ok].astype(np.int32)
-    indptr = np.concatenate([[0], np.cumsum(ok.reshape(m0 * m1, w * w).sum(axis=1))]).astype(np.int32)
-    i, j, a, b = np.nonzero(ok)
-    src = ((a * w + b) * m0 + i) * m1 + j
-    return src, cols, indptr
+def coupling_pattern(active: np.ndarray, reach: int = 4):
+    """Where the couplings of reach ``reach`` among the ``active`` (m0, m1) bool coefficients land in
+    CSR: ``(keep, indices, indptr)``, with ``keep`` (m0 m1 w², ``w = 2 reach + 1``) bool selecting the
+    entries of a stencil-last coupling array ``S`` (m0, m1, w, w) (``S[i, j, di+r, dj+r]`` couples
+    coefficient (i, j) to (i+di, j+dj)) whose both ends are active (rows in row-major order, their
+    columns sorted): the CSR data is ``S.reshape(-1)[keep]``."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    m0, m1 = active.shape
+    w = 2 * reach + 1
+    keep = active[:, :, None, None] & sliding_window_view(np.pad(active, reach), (w, w))
+    d = np.arange(-reach, reach + 1, dtype=np.int32)
+    base = np.arange(m0 * m1, dtype=np.int32).reshape(m0, m1)
+    cols = (base[:, :, None, None] + (d[:, None] * m1 + d[None, :]))[keep]
+    per_row = keep.reshape(m0 * m1, w * w).sum(axis=1)
+    indptr = np.concatenate([[0], np.cumsum(per_row)]).astype(np.int32)
+    return keep.reshape(-1), cols, indptr
 
 
 def _stencil_csr(S: np.ndarray, pattern=None):
-    """CSR matrix of a coupling stencil (see :func:`_stencil_pattern`); stencils of one reach share
-    the sparsity pattern."""
+    """CSR matrix (m0 m1, m0 m1) of a stencil-last coupling array ``S`` (m0, m1, w, w) (see
+    :func:`coupling_pattern`; by default every in-range coupling)."""
     import scipy.sparse as sp
 
-    w, _, m0, m1 = S.shape
-    src, cols, indptr = pattern or _stencil_pattern(w, m0, m1)
-    return sp.csr_matrix((S.ravel()[src], cols, indptr), shape=(m0 * m1,) * 2)
+    m0, m1, w, _ = S.shape
+    keep, cols, indptr = pattern or coupling_pattern(np.ones((m0, m1), bool), (w - 1) // 2)
+    return sp.csr_matrix((S.reshape(-1)[keep], cols, indptr), shape=(m0 * m1,) * 2)
 
 
 def _rhs(grid: KnotGrid, cid, sp_, tp, z) -> np.ndarray:
@@ -152,6 +155,7 @@ def normal_equations(grid: KnotGrid, x: np.ndarray, y: np.ndarray, z: np.ndarray
                     Gs[b - a + 3, d - c + 3, a : a + sx, c : c + sy] += L[a, b, c, d]
     rhs = _rhs(grid, cid, sp_, tp, z)
     counts = np.rint(mom[0]).astype(np.int64).reshape(sx, sy)
+    Gs = np.ascontiguousarray(Gs.transpose(2, 3, 0, 1))  # stencil-last: each row's couplings together
     return NormalEquations(grid, counts, Gs, rhs, float(z @ z), len(z))
 
 
@@ -220,47 +224,66 @@ class RestrictedPenalty:
         return T1, T2, T3
 
     def stencils(self) -> np.ndarray:
-        """The three terms' coupling stencils (3, 9, 9, m0, m1) among the active coefficients, read
-        off the operator applied to the 81 interleaved sets of coefficients 9 apart (their columns do
-        not overlap: the penalty reaches 4 coefficients)."""
-        m0, m1 = self.active.shape
-        out = np.zeros((3, 9, 9, m0, m1))
-        if self.full:  # Kronecker products: outer products of the axis matrices' diagonals
-
-            def bands(M, m):
-                B = np.zeros((9, m))
-                for d in range(-4, 5):
-                    if abs(d) < m:
-                        B[d + 4, max(0, -d) : m - max(0, d)] = np.diagonal(M, d)
-                return B
-
-            px, py = bands(self.Px.toarray(), m0), bands(self.Py.toarray(), m1)
-            gx, gy = bands(self.gx, m0), bands(self.gy, m1)
-            for k, (bx, by) in enumerate(((px, gy), (gx, py), (px, py))):
-                out[k] = bx[:, None, :, None] * by[None, :, None, :]
-            return out
-
-        def nearest(c: int, m: int):  # per index: the offset from the member c + 9k within 4 of it
-            idx = np.arange(m)
-            d = (idx - c + 4) % 9 - 4
-            ok = (idx - d >= 0) & (idx - d < m)
-            return idx[ok], d[ok], idx[ok] - d[ok]
-
-        n1 = min(9, m1)
-        for c0 in range(min(9, m0)):  # the 9 sets of a row of sets at once
-            E = np.zeros((n1, m0, m1))
-            for c1 in range(n1):
-                E[c1, c0::9, c1::9] = 1.0
-            E *= self.active
-            T = np.stack(self.apply(E))  # (3, n1, m0, m1)
-            ri, di, si = nearest(c0, m0)  # response row, offset, the set member's row
-            for c1 in range(n1):
-                rj, dj, sj = nearest(c1, m1)
-                T1 = T[:, c1][:, ri[:, None], rj[None, :]]
-                out[:, di[:, None] + 4, dj[None, :] + 4, si[:, None], sj[None, :]] = T1
-        if not self.full:
-            out *= self.active
+        """The three terms' stencil-last coupling arrays (3, m0, m1, 9, 9) among the active
+        coefficients (see :func:`coupling_pattern`), from the difference runs that count: the entry
+        coupling (i, j) to (i+di, j+dj) of ``Dx^T M (I⊗Gy) M Dx`` (``M`` the runs' weights) is
+        ``Gy[j, j+dj] sum_k d_k d_(k+di) M[i-k, j] M[i-k, j+dj]``, a short correlation along x; the
+        second term likewise, the third a separable correlation of its runs' weights."""
+        act = self.active
+        dx = np.diff(np.eye(self.ox + 1), n=self.ox, axis=0)[0]
+        dy = np.diff(np.eye(self.oy + 1), n=self.oy, axis=0)[0]
+        mx = _runs(act, self.ox, 0) if self.mx is None else self.mx
+        my = _runs(act, self.oy, 1) if self.my is None else self.my
+        mxy = _runs(_runs(act, self.ox, 0) > 0, self.oy, 1) if self.mxy is None else self.mxy
+        t1 = _difference_gram_term(mx, self.gy, dx, act.shape[0])
+        t2 = _difference_gram_term(my.T, self.gx, dy, act.shape[1]).transpose(1, 0, 3, 2)
+        out = np.empty((3,) + act.shape + (9, 9))
+        out[0], out[1] = t1.transpose(2, 3, 0, 1), t2.transpose(2, 3, 0, 1)
+        del t1, t2
+        t3 = np.zeros((9, 9) + act.shape)
+        for j in range(9):
+            Y = _spread(mxy.T, _tap_products(dy, j - 4), act.shape[1]).T  # along y first: (m0 - ox, m1)
+            for i in range(9):
+                t3[i, j] = _spread(Y, _tap_products(dx, i - 4), act.shape[0])
+        out[2] = t3.transpose(2, 3, 0, 1)
         return out
+
+
+def _tap_products(d: np.ndarray, delta: int) -> np.ndarray:
+    """``c[k] = d[k] d[k + delta]`` (len(d),), zero where ``k + delta`` is out of range."""
+    c = np.zeros(len(d))
+    k = np.arange(len(d))
+    ok = (k + delta >= 0) & (k + delta < len(d))
+    c[ok] = d[k[ok]] * d[k[ok] + delta]
+    return c
+
+
+def _spread(P: np.ndarray, c: np.ndarray, m: int) -> np.ndarray:
+    """``F[i] = sum_k c[k] P[i - k]`` (m, ...) along axis 0 of difference-run weights ``P``
+    (m - len(c) + 1, ...): the runs' weights back on the coefficients they difference."""
+    F = np.zeros((m,) + P.shape[1:])
+    n = P.shape[0]
+    for k in np.flatnonzero(c):
+        F[k : k + n] += c[k] * P
+    return F
+
+
+def _difference_gram_term(mx: np.ndarray, g: np.ndarray, d: np.ndarray, m0: int) -> np.ndarray:
+    """Stencil-first couplings (9, 9, m0, m1) of ``Dx^T M (I⊗G) M Dx``: differences of taps ``d``
+    along axis 0 weighted by the runs' weights ``mx`` (m0 - len(d) + 1, m1), the Gram ``g`` (m1, m1,
+    half bandwidth 3) along axis 1."""
+    m1 = mx.shape[1]
+    out = np.zeros((9, 9, m0, m1))
+    o = len(d) - 1
+    for dj in range(-min(3, m1 - 1), min(3, m1 - 1) + 1):
+        lo, hi = max(0, -dj), m1 - max(0, dj)  # columns j with j + dj in range
+        P = np.zeros_like(mx)
+        P[:, lo:hi] = mx[:, lo:hi] * mx[:, lo + dj : hi + dj]
+        band = np.zeros(m1)
+        band[lo:hi] = np.diagonal(g, dj)
+        for di in range(-o, o + 1):
+            out[di + 4, dj + 4] = _spread(P, _tap_products(d, di), m0) * band
+    return out
 
 
 # -- the solver ----------------------------------------------------------------------------------
@@ -365,12 +388,13 @@ class PenalisedSolver:
         self._cache: dict = {}
         # B^T B and the three penalty terms on one sparsity pattern (the 9 x 9 stencil): the system
         # matrix of a λ is one linear combination of their data
-        G9 = np.zeros((9, 9) + self.shape)
-        G9[1:8, 1:8] = eqs.gram_stencil
-        pattern = _stencil_pattern(9, *self.shape)
+        G9 = np.zeros(self.shape + (9, 9))
+        G9[:, :, 1:8, 1:8] = eqs.gram_stencil
+        pattern = coupling_pattern(penalty.active)
         self.gram = _stencil_csr(G9, pattern)  # B^T B
+        del G9
         self._indices, self._indptr = self.gram.indices, self.gram.indptr
-        self._data = [self.gram.data] + [S.ravel()[pattern[0]] for S in penalty.stencils()]
+        self._data = [self.gram.data] + [S.reshape(-1)[pattern[0]] for S in penalty.stencils()]
         self._q12 = None
         self._scale = float(np.abs(self._data[0]).max() + np.abs(self._data[1]).max() + 1e-300)
         self.strip = np.zeros(0, np.int64)
