@@ -23,6 +23,7 @@ conjugate gradients sharing the matrix products).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -302,14 +303,6 @@ def _density_scaling(da: np.ndarray, dx: np.ndarray, dy: np.ndarray, strip: np.n
     return s
 
 
-def _banded_upper(A: np.ndarray, k: int) -> np.ndarray:
-    m = A.shape[0]
-    ab = np.zeros((k + 1, m))
-    for d in range(min(k, m - 1) + 1):
-        ab[k - d, d:] = np.diagonal(A, d)
-    return ab
-
-
 class _StripBand:
     """The strip's system (the rows and columns ``strip`` of the system matrix) as a band: reverse
     Cuthill-McKee orders the strip, a ring some coefficients wide along the outline, into a band a few
@@ -368,6 +361,31 @@ class _BandSolve:
         return out
 
 
+def _spd_inverse(K: np.ndarray) -> np.ndarray:
+    """The inverse of a symmetric positive definite ``K`` (m, m) from its Cholesky factor, exactly
+    symmetric (a preconditioner of conjugate gradients must be)."""
+    from scipy.linalg.lapack import dpotrf, dpotri
+
+    c, info = dpotrf(K, lower=0, clean=1)
+    if info == 0:
+        c, info = dpotri(c, lower=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"the separable-density system is not positive definite (info {info})")
+    upper = np.triu(c)
+    return upper + np.triu(upper, 1).T
+
+
+class _Factors(NamedTuple):
+    """One smoothing's system and preconditioner parts."""
+
+    A: Any  # the system matrix (CSR, m x m)
+    kx_inv: np.ndarray  # (m0, m0): inverse of the separable-density system's x axis, Gx + λx Px
+    ky_inv: np.ndarray  # (m1, m1)
+    band: _BandSolve | None  # the strip's exact solve (an outline), or None (a box)
+    scale: np.ndarray  # (m0, m1): the density scaling s (:func:`_density_scaling`)
+    scale_active: np.ndarray  # (m0, m1): s, zero on inactive coefficients
+
+
 class PenalisedSolver:
     """Solves ``(B^T B + Q(λ)) c = r`` over the active coefficients for several λ at once.
 
@@ -386,6 +404,7 @@ class PenalisedSolver:
         self.shape = eqs.grid.shape
         self.mask = penalty.active.astype(float)
         self._cache: dict = {}
+        self._spare: list[np.ndarray] = []  # CSR data arrays of dropped systems, reused
         # B^T B and the three penalty terms on one sparsity pattern (the 9 x 9 stencil): the system
         # matrix of a λ is one linear combination of their data
         G9 = np.zeros(self.shape + (9, 9))
@@ -408,23 +427,23 @@ class PenalisedSolver:
         return mu[0] * self.scales[0], mu[1] * self.scales[1]
 
     def matrix(self, mu: tuple[float, float]):
-        """The system matrix ``B^T B + Q(λ)`` (CSR, m x m; zero rows and columns where inactive)."""
-        return self._factors(mu)[0]
+        """The system matrix ``B^T B + Q(λ)`` (CSR, m x m; zero rows and columns where inactive), a
+        copy of the solver's own (whose storage is reused for the next smoothings)."""
+        return self._factors(mu).A.copy()
 
-    def _factors(self, mu: tuple[float, float]):
-        """The system matrix, banded Cholesky factors of both axes of the separable-density system,
-        the strip's banded factor and the density scaling (:func:`_density_scaling`), for one μ (cached)."""
+    def _factors(self, mu: tuple[float, float]) -> _Factors:
+        """The system and its preconditioner's parts for one μ (cached until a solve needs others)."""
         key = (float(mu[0]), float(mu[1]))
         if key in self._cache:
             return self._cache[key]
         import scipy.sparse as sp
-        from scipy.linalg import cholesky_banded
         from scipy.linalg.blas import daxpy as axpy  # in place, no temporaries of the matrix's size
 
         lx, ly = self.lambdas(mu)
         g, q1, q2, q3 = self._data
         m = self.shape[0] * self.shape[1]
-        data = g.copy()
+        data = self._spare.pop() if self._spare else np.empty_like(g)  # no fresh pages to fault in
+        np.copyto(data, g)
         if mu[0] == mu[1]:  # λx and λy in the ratio of the scales: two terms
             if self._q12 is None:
                 self._q12 = self.scales[0] * q1 + self.scales[1] * q2
@@ -436,32 +455,35 @@ class PenalisedSolver:
         A = sp.csr_matrix((data, self._indices, self._indptr), shape=(m, m))
         pen = self.pen
         kx, ky = pen.gx + lx * pen.Px.toarray(), pen.gy + ly * pen.Py.toarray()
-        cx = cholesky_banded(_banded_upper(kx, PENALTY_ORDER), check_finite=False)
-        cy = cholesky_banded(_banded_upper(ky, PENALTY_ORDER), check_finite=False)
         band = self._band.factor(data) if self.strip.size else None
         sc = _density_scaling(A.diagonal().reshape(self.shape), np.diagonal(kx), np.diagonal(ky), self.strip)
-        if len(self._cache) > 8:
-            self._cache.clear()
-        self._cache[key] = (A, cx, cy, band, sc)
+        self._cache[key] = _Factors(A, _spd_inverse(kx), _spd_inverse(ky), band, sc, sc * self.mask)
         return self._cache[key]
+
+    def _keep_only(self, mus: list[tuple[float, float]]) -> None:
+        """Drops the cached systems of other smoothings than ``mus``, their storage kept for reuse."""
+        keys = {(float(a), float(b)) for a, b in mus}
+        for key in [k for k in self._cache if k not in keys]:
+            self._spare.append(self._cache.pop(key).A.data)
 
     def apply(self, V: np.ndarray, facs: list) -> np.ndarray:
         """``A V`` for stacked coefficient arrays (k, m0, m1), system ``k`` that of ``facs[k]``."""
         out = np.empty_like(V)
         for k, f in enumerate(facs):
-            out[k] = (f[0] @ V[k].ravel()).reshape(self.shape)
+            out[k] = (f.A @ V[k].ravel()).reshape(self.shape)
         return out
 
     def precondition(self, R: np.ndarray, facs: list) -> np.ndarray:
-        from scipy.linalg.lapack import dpbtrs
-
+        """The preconditioner applied to residuals (k, m0, m1): the scaled separable-density system
+        ``S⁻¹ (Kx ⊗ Ky) S⁻¹`` solved as two products with the axes' inverses (dense, a few hundred
+        wide: a matrix product each way costs half of two banded solves per column), plus the strip's
+        exact solve."""
         out = np.empty_like(R)
-        for k, (_, cx, cy, band, sc) in enumerate(facs):
-            Y = dpbtrs(cx, np.asfortranarray(R[k] * sc))[0]  # along x: B is (m0, m1)
-            Y = dpbtrs(cy, Y.T, overwrite_b=1)[0].T * sc  # along y: B is (m1, m0), Fortran order = Y's
-            if band is not None:
-                Y = np.ascontiguousarray(Y) * self.mask
-                Y.ravel()[self.strip] += band.solve(R[k].ravel()[self.strip])
+        for k, f in enumerate(facs):
+            Y = f.kx_inv @ (R[k] * f.scale) @ f.ky_inv
+            Y *= f.scale_active
+            if f.band is not None:
+                Y.ravel()[self.strip] += f.band.solve(R[k].ravel()[self.strip])
             out[k] = Y
         return out
 
@@ -478,6 +500,7 @@ class PenalisedSolver:
         (k, m0, m1) (relative residual under ``tol``, or ``max_iter`` iterations); zero on inactive
         coefficients. Block conjugate gradients: the systems share the Gram products, and each
         leaves the block once converged."""
+        self._keep_only(mus)
         facs = [self._factors(mu) for mu in mus]
         B = R * self.mask
         X = self.precondition(B, facs) if x0 is None else np.array(x0, float) * self.mask
