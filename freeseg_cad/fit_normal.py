@@ -55,9 +55,9 @@ class NormalEquations:
     grid : KnotGrid
     counts : (sx, sy) int
         Points per knot cell.
-    gram_stencil : (m0, m1, 7, 7) float
-        ``B^T B`` over the coefficient grid as its stencil-last coupling array (see
-        :func:`coupling_pattern`).
+    gram_stencil : (7, 7, m0, m1) float
+        ``B^T B`` over the coefficient grid as its stencil-first coupling array: ``[di+3, dj+3, i, j]``
+        couples coefficient (i, j) to (i+di, j+dj) (its transpose is :func:`coupling_pattern`'s layout).
     rhs : (m0, m1) float
         ``B^T z``, mm.
     zz : float
@@ -85,10 +85,10 @@ def supported(cells: np.ndarray) -> np.ndarray:
 
 def coupling_pattern(active: np.ndarray, reach: int = 4):
     """Where the couplings of reach ``reach`` among the ``active`` (m0, m1) bool coefficients land in
-    CSR: ``(keep, indices, indptr)``, with ``keep`` (m0 m1 w², ``w = 2 reach + 1``) bool selecting the
-    entries of a stencil-last coupling array ``S`` (m0, m1, w, w) (``S[i, j, di+r, dj+r]`` couples
-    coefficient (i, j) to (i+di, j+dj)) whose both ends are active (rows in row-major order, their
-    columns sorted): the CSR data is ``S.reshape(-1)[keep]``."""
+    CSR: ``(keep, indices, indptr)``, with ``keep`` (m0, m1, w, w), ``w = 2 reach + 1``, bool selecting
+    the entries of a stencil-last coupling array ``S`` (m0, m1, w, w) (``S[i, j, di+r, dj+r]`` couples
+    coefficient (i, j) to (i+di, j+dj); a transposed view of a stencil-first one serves) whose both
+    ends are active (rows in row-major order, their columns sorted): the CSR data is ``S[keep]``."""
     from numpy.lib.stride_tricks import sliding_window_view
 
     m0, m1 = active.shape
@@ -99,7 +99,7 @@ def coupling_pattern(active: np.ndarray, reach: int = 4):
     cols = (base[:, :, None, None] + (d[:, None] * m1 + d[None, :]))[keep]
     per_row = keep.reshape(m0 * m1, w * w).sum(axis=1)
     indptr = np.concatenate([[0], np.cumsum(per_row)]).astype(np.int32)
-    return keep.reshape(-1), cols, indptr
+    return keep, cols, indptr
 
 
 def _stencil_csr(S: np.ndarray, pattern=None):
@@ -109,7 +109,7 @@ def _stencil_csr(S: np.ndarray, pattern=None):
 
     m0, m1, w, _ = S.shape
     keep, cols, indptr = pattern or coupling_pattern(np.ones((m0, m1), bool), (w - 1) // 2)
-    return sp.csr_matrix((S.reshape(-1)[keep], cols, indptr), shape=(m0 * m1,) * 2)
+    return sp.csr_matrix((S[keep], cols, indptr), shape=(m0 * m1,) * 2)
 
 
 def _rhs(grid: KnotGrid, cid, sp_, tp, z) -> np.ndarray:
@@ -145,18 +145,18 @@ def normal_equations(grid: KnotGrid, x: np.ndarray, y: np.ndarray, z: np.ndarray
     for p in range(7):
         for q in range(7):
             mom[7 * p + q] = np.bincount(cid, sp_[p] * tp[q], minlength=nc)
-    T = np.tensordot(_U16, mom.reshape(7, 7, nc), axes=(0, 1))  # (16 [c, d], 7 [p], nc)
-    L = np.matmul(_U16.T[None], T).transpose(1, 0, 2).reshape(4, 4, 4, 4, sx, sy)  # [a, b, c, d, i, j]
     m0, m1 = grid.shape
     Gs = np.zeros((7, 7, m0, m1))
-    for a in range(4):
-        for b in range(4):
-            for c in range(4):
-                for d in range(4):
-                    Gs[b - a + 3, d - c + 3, a : a + sx, c : c + sy] += L[a, b, c, d]
+    mom_pq = mom.reshape(7, 7 * nc)
+    for ab in range(16):  # one row (a, b) of the cells' 16 x 16 blocks at a time: small temporaries
+        a, b = divmod(ab, 4)
+        T = (_U16[:, ab] @ mom_pq).reshape(7, nc)  # sum_p U[p, a, b] m[p, q]
+        L = _U16.T @ T  # (16 [c, d], nc)
+        for cd in range(16):
+            c, d = divmod(cd, 4)
+            Gs[b - a + 3, d - c + 3, a : a + sx, c : c + sy] += L[cd].reshape(sx, sy)
     rhs = _rhs(grid, cid, sp_, tp, z)
     counts = np.rint(mom[0]).astype(np.int64).reshape(sx, sy)
-    Gs = np.ascontiguousarray(Gs.transpose(2, 3, 0, 1))  # stencil-last: each row's couplings together
     return NormalEquations(grid, counts, Gs, rhs, float(z @ z), len(z))
 
 
@@ -224,10 +224,9 @@ class RestrictedPenalty:
         T3 = _along(self.Dx.T, _along(self.Dy.T, W3, 2), 1)
         return T1, T2, T3
 
-    def stencils(self) -> np.ndarray:
-        """The three terms' stencil-last coupling arrays (3, m0, m1, 9, 9) among the active
-        coefficients (see :func:`coupling_pattern`), from the difference runs that count: the entry
-        coupling (i, j) to (i+di, j+dj) of ``Dx^T M (I⊗Gy) M Dx`` (``M`` the runs' weights) is
+    def _terms(self):
+        """The three terms' stencil-first couplings (9, 9, m0, m1) one at a time: the entry coupling
+        (i, j) to (i+di, j+dj) of ``Dx^T M (I⊗Gy) M Dx`` (``M`` the difference runs' weights) is
         ``Gy[j, j+dj] sum_k d_k d_(k+di) M[i-k, j] M[i-k, j+dj]``, a short correlation along x; the
         second term likewise, the third a separable correlation of its runs' weights."""
         act = self.active
@@ -236,18 +235,24 @@ class RestrictedPenalty:
         mx = _runs(act, self.ox, 0) if self.mx is None else self.mx
         my = _runs(act, self.oy, 1) if self.my is None else self.my
         mxy = _runs(_runs(act, self.ox, 0) > 0, self.oy, 1) if self.mxy is None else self.mxy
-        t1 = _difference_gram_term(mx, self.gy, dx, act.shape[0])
-        t2 = _difference_gram_term(my.T, self.gx, dy, act.shape[1]).transpose(1, 0, 3, 2)
-        out = np.empty((3,) + act.shape + (9, 9))
-        out[0], out[1] = t1.transpose(2, 3, 0, 1), t2.transpose(2, 3, 0, 1)
-        del t1, t2
+        yield _difference_gram_term(mx, self.gy, dx, act.shape[0])
+        yield _difference_gram_term(my.T, self.gx, dy, act.shape[1]).transpose(1, 0, 3, 2)
         t3 = np.zeros((9, 9) + act.shape)
         for j in range(9):
             Y = _spread(mxy.T, _tap_products(dy, j - 4), act.shape[1]).T  # along y first: (m0 - ox, m1)
             for i in range(9):
                 t3[i, j] = _spread(Y, _tap_products(dx, i - 4), act.shape[0])
-        out[2] = t3.transpose(2, 3, 0, 1)
-        return out
+        yield t3
+
+    def stencils(self) -> np.ndarray:
+        """The three terms' stencil-last coupling arrays (3, m0, m1, 9, 9) among the active
+        coefficients (see :func:`coupling_pattern`)."""
+        return np.stack([t.transpose(2, 3, 0, 1) for t in self._terms()])
+
+    def csr_data(self, keep: np.ndarray) -> list[np.ndarray]:
+        """The three terms' CSR data on the pattern ``keep`` (:func:`coupling_pattern`), one term's
+        couplings in memory at a time."""
+        return [t.transpose(2, 3, 0, 1)[keep] for t in self._terms()]
 
 
 def _tap_products(d: np.ndarray, delta: int) -> np.ndarray:
@@ -398,6 +403,7 @@ class PenalisedSolver:
     """
 
     def __init__(self, eqs: NormalEquations, penalty: RestrictedPenalty, scales: tuple[float, float]):
+        import scipy.sparse as sp
         from scipy.ndimage import binary_dilation
 
         self.eqs, self.pen, self.scales = eqs, penalty, scales
@@ -407,13 +413,16 @@ class PenalisedSolver:
         self._spare: list[np.ndarray] = []  # CSR data arrays of dropped systems, reused
         # B^T B and the three penalty terms on one sparsity pattern (the 9 x 9 stencil): the system
         # matrix of a λ is one linear combination of their data
-        G9 = np.zeros(self.shape + (9, 9))
-        G9[:, :, 1:8, 1:8] = eqs.gram_stencil
-        pattern = coupling_pattern(penalty.active)
-        self.gram = _stencil_csr(G9, pattern)  # B^T B
-        del G9
-        self._indices, self._indptr = self.gram.indices, self.gram.indptr
-        self._data = [self.gram.data] + [S.reshape(-1)[pattern[0]] for S in penalty.stencils()]
+        keep, indices, indptr = coupling_pattern(penalty.active)
+        m = self.shape[0] * self.shape[1]
+        gram = np.zeros(len(indices))  # B^T B reaches 3 coefficients: the inner 7 x 7 of the pattern's 9 x 9
+        inner = np.zeros((9, 9), bool)
+        inner[1:8, 1:8] = True
+        gs = eqs.gram_stencil.transpose(2, 3, 0, 1)  # stencil-last view
+        gram[np.broadcast_to(inner, keep.shape)[keep]] = gs[keep[:, :, 1:8, 1:8]]
+        self.gram = sp.csr_matrix((gram, indices, indptr), shape=(m, m))
+        self._indices, self._indptr = indices, indptr
+        self._data = [gram] + penalty.csr_data(keep)
         self._q12 = None
         self._scale = float(np.abs(self._data[0]).max() + np.abs(self._data[1]).max() + 1e-300)
         self.strip = np.zeros(0, np.int64)

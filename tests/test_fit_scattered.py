@@ -42,7 +42,7 @@ def test_normal_equations_from_cell_moments_are_those_of_the_design_matrix():
     eqs = normal_equations(grid, x, y, z)
     A = _design(grid, x, y)
     G = A.T @ A
-    assert abs(G - _stencil_csr(eqs.gram_stencil)).max() < 1e-12 * abs(G).max()
+    assert abs(G - _stencil_csr(eqs.gram_stencil.transpose(2, 3, 0, 1))).max() < 1e-12 * abs(G).max()
     assert np.abs(A.T @ z - eqs.rhs.ravel()).max() < 1e-12 * np.abs(A.T @ z).max()
     assert eqs.zz == pytest.approx(z @ z, rel=1e-14) and eqs.n == 4000
     assert eqs.counts.sum() == 4000
