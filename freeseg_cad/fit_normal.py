@@ -329,15 +329,21 @@ class _StripBand:
         from scipy.sparse.csgraph import reverse_cuthill_mckee
 
         m = len(indptr) - 1
-        ones = np.ones(len(indices))
-        pattern = sp.csr_matrix((ones, indices, indptr), shape=(m, m))[strip][:, strip].tocsr()
-        perm = reverse_cuthill_mckee(pattern, symmetric_mode=True)
+        per_row = np.diff(indptr)[strip]
+        # the CSR entries of the strip's rows, without touching the others
+        src = np.repeat(indptr[strip] - np.cumsum(per_row) + per_row, per_row) + np.arange(per_row.sum())
         rank = np.full(m, -1, np.int64)
-        rank[strip[perm]] = np.arange(strip.size)
-        rows = np.repeat(np.arange(m), np.diff(indptr))
-        ri, ci = rank[rows], rank[indices]
-        keep = (ri >= 0) & (ci >= 0) & (ri <= ci)  # the upper triangle: LAPACK's upper band form
-        self.src = np.flatnonzero(keep)  # entries of the CSR data
+        rank[strip] = np.arange(strip.size)
+        ri, ci = np.repeat(np.arange(strip.size), per_row), rank[indices[src]]
+        inside = ci >= 0
+        ones = np.ones(int(inside.sum()))
+        pattern = sp.csr_matrix((ones, (ri[inside], ci[inside])), shape=(strip.size,) * 2)
+        perm = reverse_cuthill_mckee(pattern, symmetric_mode=True)
+        order = np.empty(strip.size, np.int64)
+        order[perm] = np.arange(strip.size)  # a strip position's place in the band
+        src, ri, ci = src[inside], order[ri[inside]], order[ci[inside]]
+        keep = ri <= ci  # the upper triangle: LAPACK's upper band form
+        self.src = src[keep]  # entries of the CSR data
         self.bw = int((ci[keep] - ri[keep]).max()) if keep.any() else 0
         self.at = (self.bw + ri[keep] - ci[keep], ci[keep])
         self.perm = perm  # the band's unknowns, as positions in ``strip``
