@@ -225,7 +225,8 @@ class RestrictedPenalty:
         return T1, T2, T3
 
     def _terms(self):
-        """The three terms' stencil-first couplings (9, 9, m0, m1) one at a time: the entry coupling
+        """The three terms' stencil-first couplings (9, 9, m0, m1) one at a time, in one buffer (each
+        term overwrites the one before; large fresh allocations are slow to fault in): the entry coupling
         (i, j) to (i+di, j+dj) of ``Dx^T M (I⊗Gy) M Dx`` (``M`` the difference runs' weights) is
         ``Gy[j, j+dj] sum_k d_k d_(k+di) M[i-k, j] M[i-k, j+dj]``, a short correlation along x; the
         second term likewise, the third a separable correlation of its runs' weights."""
@@ -235,19 +236,19 @@ class RestrictedPenalty:
         mx = _runs(act, self.ox, 0) if self.mx is None else self.mx
         my = _runs(act, self.oy, 1) if self.my is None else self.my
         mxy = _runs(_runs(act, self.ox, 0) > 0, self.oy, 1) if self.mxy is None else self.mxy
-        yield _difference_gram_term(mx, self.gy, dx, act.shape[0])
-        yield _difference_gram_term(my.T, self.gx, dy, act.shape[1]).transpose(1, 0, 3, 2)
-        t3 = np.zeros((9, 9) + act.shape)
+        buf = np.empty((9, 9) + act.shape)
+        yield _difference_gram_term(mx, self.gy, dx, buf)
+        yield _difference_gram_term(my.T, self.gx, dy, buf.transpose(1, 0, 3, 2)).transpose(1, 0, 3, 2)
         for j in range(9):
             Y = _spread(mxy.T, _tap_products(dy, j - 4), act.shape[1]).T  # along y first: (m0 - ox, m1)
             for i in range(9):
-                t3[i, j] = _spread(Y, _tap_products(dx, i - 4), act.shape[0])
-        yield t3
+                buf[i, j] = _spread(Y, _tap_products(dx, i - 4), act.shape[0])
+        yield buf
 
     def stencils(self) -> np.ndarray:
         """The three terms' stencil-last coupling arrays (3, m0, m1, 9, 9) among the active
         coefficients (see :func:`coupling_pattern`)."""
-        return np.stack([t.transpose(2, 3, 0, 1) for t in self._terms()])
+        return np.stack([t.transpose(2, 3, 0, 1).copy() for t in self._terms()])
 
     def csr_data(self, keep: np.ndarray) -> list[np.ndarray]:
         """The three terms' CSR data on the pattern ``keep`` (:func:`coupling_pattern`), one term's
@@ -274,12 +275,12 @@ def _spread(P: np.ndarray, c: np.ndarray, m: int) -> np.ndarray:
     return F
 
 
-def _difference_gram_term(mx: np.ndarray, g: np.ndarray, d: np.ndarray, m0: int) -> np.ndarray:
-    """Stencil-first couplings (9, 9, m0, m1) of ``Dx^T M (I⊗G) M Dx``: differences of taps ``d``
-    along axis 0 weighted by the runs' weights ``mx`` (m0 - len(d) + 1, m1), the Gram ``g`` (m1, m1,
-    half bandwidth 3) along axis 1."""
-    m1 = mx.shape[1]
-    out = np.zeros((9, 9, m0, m1))
+def _difference_gram_term(mx: np.ndarray, g: np.ndarray, d: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Stencil-first couplings ``out`` (9, 9, m0, m1), overwritten, of ``Dx^T M (I⊗G) M Dx``:
+    differences of taps ``d`` along axis 0 weighted by the runs' weights ``mx`` (m0 - len(d) + 1, m1),
+    the Gram ``g`` (m1, m1, half bandwidth 3) along axis 1."""
+    m0, m1 = out.shape[2:]
+    out[...] = 0.0
     o = len(d) - 1
     for dj in range(-min(3, m1 - 1), min(3, m1 - 1) + 1):
         lo, hi = max(0, -dj), m1 - max(0, dj)  # columns j with j + dj in range
@@ -429,7 +430,6 @@ class PenalisedSolver:
         self.gram = sp.csr_matrix((gram, indices, indptr), shape=(m, m))
         self._indices, self._indptr = indices, indptr
         self._data = [gram] + penalty.csr_data(keep)
-        self._q12 = None
         self._scale = float(np.abs(self._data[0]).max() + np.abs(self._data[1]).max() + 1e-300)
         self.strip = np.zeros(0, np.int64)
         if not penalty.full:
@@ -459,13 +459,8 @@ class PenalisedSolver:
         m = self.shape[0] * self.shape[1]
         data = self._spare.pop() if self._spare else np.empty_like(g)  # no fresh pages to fault in
         np.copyto(data, g)
-        if mu[0] == mu[1]:  # λx and λy in the ratio of the scales: two terms
-            if self._q12 is None:
-                self._q12 = self.scales[0] * q1 + self.scales[1] * q2
-            data = axpy(self._q12, data, a=mu[0])
-        else:
-            data = axpy(q1, data, a=lx)
-            data = axpy(q2, data, a=ly)
+        data = axpy(q1, data, a=lx)
+        data = axpy(q2, data, a=ly)
         data = axpy(q3, data, a=lx * ly)
         A = sp.csr_matrix((data, self._indices, self._indptr), shape=(m, m))
         pen = self.pen
