@@ -43,7 +43,13 @@ _PRODUCTS = np.stack([[np.convolve(CUBIC[a], CUBIC[b]) for b in range(4)] for a 
 _PRODUCTS = _PRODUCTS.transpose(2, 0, 1)
 #: a cell's 16 x 16 block from its 49 moments: L[a, b, c, d] = sum_pq U[p, a, b] U[q, c, d] m[p, q]
 _U16 = _PRODUCTS.reshape(7, 16)
-STRIP_WIDTH = 20  # coefficients of the exactly solved strip along the inner boundary of the active set
+#: coefficients of the exactly solved strip along the inner boundary of the active set: the widest whose
+#: band (reverse Cuthill-McKee) stays within STRIP_BAND_PER_WIDTH times the width. A round part's ring
+#: keeps 28 (half the iterations of 20 there, 81 -> 44 on 1e5 samples); rings that RCM cannot order
+#: into a band that narrow (round holes, L corners, small grids, where the wider strip hardly cuts the
+#: iterations) keep 20.
+STRIP_WIDTHS = (28, 20)
+STRIP_BAND_PER_WIDTH = 6.5
 
 
 @dataclass(frozen=True)
@@ -432,10 +438,15 @@ class PenalisedSolver:
         self._data = [gram] + penalty.csr_data(keep)
         self._scale = float(np.abs(self._data[0]).max() + np.abs(self._data[1]).max() + 1e-300)
         self.strip = np.zeros(0, np.int64)
+        self.strip_width = 0
         if not penalty.full:
-            near = binary_dilation(~penalty.active, iterations=STRIP_WIDTH, border_value=0)
-            self.strip = np.flatnonzero((near & penalty.active).ravel())
-            self._band = _StripBand(self._indices, self._indptr, self.strip)
+            for width in STRIP_WIDTHS:
+                near = binary_dilation(~penalty.active, iterations=width, border_value=0)
+                self.strip = np.flatnonzero((near & penalty.active).ravel())
+                self._band = _StripBand(self._indices, self._indptr, self.strip)
+                if self._band.bw <= STRIP_BAND_PER_WIDTH * width:
+                    break
+            self.strip_width = width
         self.iterations: list[int] = []
 
     def lambdas(self, mu: tuple[float, float]) -> tuple[float, float]:

@@ -172,3 +172,31 @@ def test_the_penalty_stencils_are_the_penalty_operator(round_part):
         got = (_stencil_csr(S) @ V.ravel()).reshape(pen.active.shape)
         want = t[0] * pen.active
         assert np.abs(got - want).max() < 1e-12 * np.abs(want).max()
+
+
+def test_a_large_round_part_keeps_the_wide_strip_that_cuts_its_iterations(monkeypatch):
+    """A large round part's ring orders into a band proportional to its width, so the wider strip is
+    kept: fewer iterations than the narrow one, to the same coefficients. A small part, whose wide
+    ring RCM cannot band that narrowly, keeps the narrow strip."""
+    import freeseg_cad.fit_normal as fn
+
+    rng = np.random.default_rng(8)
+    x, y = _disc_points(60000, rng, r=50.0)
+    z = 0.002 * (x - 45) ** 2 - 0.001 * (y + 25) ** 2 + np.sin(x / 6) + rng.normal(0, 0.0035, x.size)
+    grid = choose_knots(x, y, FitOptions())
+    mus = [(1e2, 1e2), (1e5, 1e5)]
+    wide = _Model.build(grid, x, y, z)
+    assert wide.solver.strip_width == fn.STRIP_WIDTHS[0] > fn.STRIP_WIDTHS[-1]
+    assert wide.solver._band.bw <= fn.STRIP_BAND_PER_WIDTH * wide.solver.strip_width
+    C = wide.solve(mus, tol=1e-8)
+    monkeypatch.setattr(fn, "STRIP_WIDTHS", fn.STRIP_WIDTHS[-1:])
+    narrow = _Model.build(grid, x, y, z)
+    C0 = narrow.solve(mus, tol=1e-8)
+    its, its0 = wide.solver.iterations[-1], narrow.solver.iterations[-1]
+    assert its < 0.8 * its0, (its, its0)
+    for k in range(len(mus)):
+        assert np.abs(evaluate(grid, C[k], x, y) - evaluate(grid, C0[k], x, y)).max() < 1e-4
+    monkeypatch.undo()
+    xs, ys = _disc_points(6000, rng)
+    small = _Model.build(choose_knots(xs, ys, FitOptions()), xs, ys, np.sin(xs / 3)).solver
+    assert small.strip_width == fn.STRIP_WIDTHS[-1]
