@@ -352,17 +352,25 @@ class _StripBand:
         keep = ri <= ci  # the upper triangle: LAPACK's upper band form
         self.src = src[keep]  # entries of the CSR data
         self.bw = int((ci[keep] - ri[keep]).max()) if keep.any() else 0
-        self.at = (self.bw + ri[keep] - ci[keep], ci[keep])
+        # where they land in LAPACK's upper band form ab (bw + 1, s), stored in Fortran order
+        self.at = ci[keep] * (self.bw + 1) + (self.bw + ri[keep] - ci[keep])
         self.perm = perm  # the band's unknowns, as positions in ``strip``
         self.n = strip.size
 
-    def factor(self, data: np.ndarray) -> _BandSolve:
-        """The Cholesky factor of the strip's system of the CSR values ``data``."""
-        from scipy.linalg import cholesky_banded
+    def factor(self, data: np.ndarray, out: np.ndarray | None = None) -> _BandSolve:
+        """The Cholesky factor of the strip's system of the CSR values ``data``, computed in ``out``
+        (bw + 1, s) Fortran-ordered (the storage of a factor no longer needed) if given."""
+        from scipy.linalg.lapack import dpbtrf
 
-        ab = np.zeros((self.bw + 1, self.n))
-        ab[self.at] = data[self.src]
-        return _BandSolve(cholesky_banded(ab, check_finite=False), self)
+        if out is None:
+            out = np.zeros((self.bw + 1, self.n), order="F")
+        else:
+            out.fill(0.0)
+        out.T.reshape(-1)[self.at] = data[self.src]
+        cb, info = dpbtrf(out, lower=0, overwrite_ab=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"the strip's system is not positive definite (info {info})")
+        return _BandSolve(cb, self)
 
 
 class _BandSolve:
@@ -424,6 +432,7 @@ class PenalisedSolver:
         self.mask = penalty.active.astype(float)
         self._cache: dict = {}
         self._spare: list[np.ndarray] = []  # CSR data arrays of dropped systems, reused
+        self._spare_band: list[np.ndarray] = []  # and their strips' factors
         # B^T B and the three penalty terms on one sparsity pattern (the 9 x 9 stencil): the system
         # matrix of a λ is one linear combination of their data
         keep, indices, indptr = coupling_pattern(penalty.active)
@@ -476,7 +485,9 @@ class PenalisedSolver:
         A = sp.csr_matrix((data, self._indices, self._indptr), shape=(m, m))
         pen = self.pen
         kx, ky = pen.gx + lx * pen.Px.toarray(), pen.gy + ly * pen.Py.toarray()
-        band = self._band.factor(data) if self.strip.size else None
+        band = None
+        if self.strip.size:
+            band = self._band.factor(data, self._spare_band.pop() if self._spare_band else None)
         sc = _density_scaling(A.diagonal().reshape(self.shape), np.diagonal(kx), np.diagonal(ky), self.strip)
         self._cache[key] = _Factors(A, _spd_inverse(kx), _spd_inverse(ky), band, sc, sc * self.mask)
         return self._cache[key]
@@ -485,7 +496,10 @@ class PenalisedSolver:
         """Drops the cached systems of other smoothings than ``mus``, their storage kept for reuse."""
         keys = {(float(a), float(b)) for a, b in mus}
         for key in [k for k in self._cache if k not in keys]:
-            self._spare.append(self._cache.pop(key).A.data)
+            f = self._cache.pop(key)
+            self._spare.append(f.A.data)
+            if f.band is not None:
+                self._spare_band.append(f.band.cb)
 
     def apply(self, V: np.ndarray, facs: list) -> np.ndarray:
         """``A V`` for stacked coefficient arrays (k, m0, m1), system ``k`` that of ``facs[k]``."""
