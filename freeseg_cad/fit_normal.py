@@ -9,15 +9,15 @@ one pass of ``np.bincount`` each, exact (no binning error), whatever the number 
 The penalised system ``(B^T B + Q(λ)) c = B^T z``, with the sandwich penalty ``Q`` of the grid
 solver (``λx Px⊗Gy + λy Gx⊗Py + λx λy Px⊗Py``, ``G`` the axis reference Grams), is solved by
 preconditioned conjugate gradients (:class:`PenalisedSolver`). The preconditioner is the same
-system for a separable sample density, ``(Gx + λx Px) ⊗ (Gy + λy Py)``: one banded Cholesky solve
-per axis (exact for a complete grid, nearly so for a line scan or random samples), scaled to the
+system for a separable sample density, ``(Gx + λx Px) ⊗ (Gy + λy Py)``: one dense product with each
+axis' inverse (exact for a complete grid, nearly so for a line scan or random samples), scaled to the
 system's diagonal so that it follows the local sample density (:func:`_density_scaling`). Where the cloud
 leaves part of its box empty (a round part, an L, holes), the coefficients no sample reaches are
 left out, the penalty keeps only the differences among the others (as at the box's edges), and a
 strip of coefficients along that inner boundary, where the separable model is wrong, is solved
-exactly (a banded Cholesky factorisation after a reverse Cuthill-McKee ordering, :class:`_StripBand`)
-beside it (additive Schwarz). Several smoothings are solved at once (block
-conjugate gradients sharing the matrix products).
+exactly (a banded Cholesky factorisation after a reverse Cuthill-McKee ordering, :class:`_StripBand`;
+its width :data:`STRIP_WIDTHS`) beside it (additive Schwarz). Several smoothings are solved at once (block
+conjugate gradients: one loop, each system leaving it once converged).
 """
 
 from __future__ import annotations
@@ -318,10 +318,8 @@ def _density_scaling(da: np.ndarray, dx: np.ndarray, dy: np.ndarray, strip: np.n
 class _StripBand:
     """The strip's system (the rows and columns ``strip`` of the system matrix) as a band: reverse
     Cuthill-McKee orders the strip, a ring some coefficients wide along the outline, into a band a few
-    rings' coefficients wide (about 110 for 9 000 unknowns on a round part), whose LAPACK Cholesky
-    factorisation and solves took a sixth and a third of SuperLU's on a round part of 1e5 samples
-    (0.13 s against 0.85 s for its ten smoothings, 0.28 s against 0.94 s for its 277 solves), with
-    residuals as small.
+    times the ring's width (``bw``), factorised by LAPACK's banded Cholesky with residuals as small as
+    SuperLU's general LU (docs/fitting.md has the costs).
 
     Parameters
     ----------
