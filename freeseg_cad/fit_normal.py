@@ -50,6 +50,9 @@ _U16 = _PRODUCTS.reshape(7, 16)
 #: iterations) keep 20.
 STRIP_WIDTHS = (28, 20)
 STRIP_BAND_PER_WIDTH = 6.5
+#: systems kept between solves: GCV's first scan and its extensions, which the adapted smoothing's
+#: candidates share (tens of MB each)
+CACHED_SYSTEMS = 6
 
 
 @dataclass(frozen=True)
@@ -465,7 +468,7 @@ class PenalisedSolver:
         return self._factors(mu).A.copy()
 
     def _factors(self, mu: tuple[float, float]) -> _Factors:
-        """The system and its preconditioner's parts for one μ (cached until a solve needs others)."""
+        """The system and its preconditioner's parts for one μ (cached, :meth:`_make_room`)."""
         key = (float(mu[0]), float(mu[1]))
         if key in self._cache:
             return self._cache[key]
@@ -490,10 +493,16 @@ class PenalisedSolver:
         self._cache[key] = _Factors(A, _spd_inverse(kx), _spd_inverse(ky), band, sc, sc * self.mask)
         return self._cache[key]
 
-    def _keep_only(self, mus: list[tuple[float, float]]) -> None:
-        """Drops the cached systems of other smoothings than ``mus``, their storage kept for reuse."""
+    def _make_room(self, mus: list[tuple[float, float]]) -> None:
+        """Drops the least recently used systems of other smoothings than ``mus`` while more than
+        ``CACHED_SYSTEMS`` would be kept, their storage kept for reuse."""
         keys = {(float(a), float(b)) for a, b in mus}
+        for key in [k for k in self._cache if k in keys]:
+            self._cache[key] = self._cache.pop(key)  # the most recently used last
+        new = len(keys - self._cache.keys())
         for key in [k for k in self._cache if k not in keys]:
+            if len(self._cache) + new <= CACHED_SYSTEMS:
+                break
             f = self._cache.pop(key)
             self._spare.append(f.A.data)
             if f.band is not None:
@@ -533,7 +542,7 @@ class PenalisedSolver:
         (k, m0, m1) (relative residual under ``tol``, or ``max_iter`` iterations); zero on inactive
         coefficients. Block conjugate gradients: the systems share the Gram products, and each
         leaves the block once converged."""
-        self._keep_only(mus)
+        self._make_room(mus)
         facs = [self._factors(mu) for mu in mus]
         B = R * self.mask
         X = self.precondition(B, facs) if x0 is None else np.array(x0, float) * self.mask

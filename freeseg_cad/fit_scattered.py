@@ -243,7 +243,9 @@ def _sd_model(model: _Model, mus: list, Ex: list, Ey: list, sigma: float, step: 
 
 def _adapt(model: _Model, mu: float, x0: np.ndarray | None):
     """Locally adapted coefficients (:func:`~freeseg_cad.fit_spline.ici_choice` over the candidate
-    smoothings): the candidates in one batch of solves, their second derivatives at every
+    smoothings ``mu`` times ``ADAPT_FACTORS``; ``mu`` one of GCV's decades, so that the candidates
+    below the top share the scan's factorisations and start from its solutions): the candidates in
+    one batch of solves, their second derivatives at every
     ``step``-th coefficient centre, the noise from the GCV candidate's residuals; where no sample is
     near (outside the part) every candidate passes."""
     grid = model.eqs.grid
@@ -390,8 +392,12 @@ def _fit_scattered(pts: np.ndarray, opts: FitOptions, grid: GridLayout | None, l
         mu, scan = scan
         near = [int(np.argmin(np.abs(scan["log_mu"] - np.log10(mu * f)))) for f in ADAPT_FACTORS]
         if opts.adaptive:
-            C, ch = _adapt(model, mu, scan["solutions"][near])
-            extra["adaptive_smoothing"] = adapt_report(ch, (mu, mu))
+            # the candidates' ladder on the scan's decades, from the one nearest GCV's optimum (the
+            # ladder's rungs are a decade apart): the scan's systems and solutions carry over
+            centre = 10.0 ** float(scan["log_mu"][near[1]])
+            near = [int(np.argmin(np.abs(scan["log_mu"] - np.log10(centre * f)))) for f in ADAPT_FACTORS]
+            C, ch = _adapt(model, centre, scan["solutions"][near])
+            extra["adaptive_smoothing"] = adapt_report(ch, (centre, centre))
         else:
             C = model.solve([(mu, mu)], x0=scan["solutions"][near[1:2]])[0]
     C = _extend(C, model.solver.pen.active) + Cp

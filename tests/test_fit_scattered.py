@@ -200,3 +200,29 @@ def test_a_large_round_part_keeps_the_wide_strip_that_cuts_its_iterations(monkey
     xs, ys = _disc_points(6000, rng)
     small = _Model.build(choose_knots(xs, ys, FitOptions()), xs, ys, np.sin(xs / 3)).solver
     assert small.strip_width == fn.STRIP_WIDTHS[-1]
+
+
+def test_the_adapted_candidates_share_the_gcv_scans_systems(monkeypatch):
+    """The locally adapted smoothing's candidates sit on GCV's decades: every system factorised is a
+    decade's, each once, and the candidates below the top are the scan's own."""
+    import freeseg_cad.fit_normal as fn
+
+    rng = np.random.default_rng(9)
+    x, y = _disc_points(20000, rng, r=30.0)
+    z = 0.002 * (x - 45) ** 2 + np.sin(y / 5) + rng.normal(0, 0.0035, x.size)
+    built: list[tuple[float, float]] = []
+    factors = fn.PenalisedSolver._factors
+
+    def counted(self, mu):
+        key = (float(mu[0]), float(mu[1]))
+        if key not in self._cache:
+            built.append(key)
+        return factors(self, mu)
+
+    monkeypatch.setattr(fn.PenalisedSolver, "_factors", counted)
+    fit = fit_surface(np.column_stack([x, y, z]), FitOptions())
+    assert "adaptive_smoothing" in fit.extra
+    logs = np.log10([k[0] for k in built])
+    assert np.allclose(logs, np.round(logs), atol=1e-9)  # decades only
+    assert len(built) == len(set(built))  # none factorised twice
+    assert len(built) <= 4 + 2 + 2  # the scan's first four, its extensions, the two heaviest candidates
