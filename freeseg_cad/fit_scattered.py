@@ -16,6 +16,7 @@ knot cell inside the part holds samples.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -319,6 +320,31 @@ def _between(grid: KnotGrid, surf, pts: np.ndarray, used: np.ndarray, max_pairs:
     return float(np.abs(surf.height(mid[:, 0], mid[:, 1]) - 0.5 * (pts[a, 2] + pts[b, 2])).max())
 
 
+@contextmanager
+def _small_pages():
+    """numpy's new arrays on the kernel's small pages (no transparent huge pages asked for) while the
+    scattered fit runs: its large arrays (tens of MB: the systems' matrices, the strip's factors)
+    live for a second, huge pages save little on their streaming access, and faulting huge pages in
+    stalls (compaction) when the host is short of free ones: a round part's 1e5-point fit took
+    2.7-3.8 s with them and 1.9-2.6 s without on the benchmarks' virtual machine (docs/benchmarks.md).
+    The setting is numpy's own (``NUMPY_MADVISE_HUGEPAGE``), restored after."""
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage
+    except ImportError:  # numpy 1.x
+        try:
+            from numpy.core.multiarray import _set_madvise_hugepage
+        except ImportError:
+            _set_madvise_hugepage = None
+    if _set_madvise_hugepage is None:
+        yield
+        return
+    before = _set_madvise_hugepage(False)
+    try:
+        yield
+    finally:
+        _set_madvise_hugepage(before)
+
+
 def fit_scattered(
     pts: np.ndarray,
     opts: FitOptions,
@@ -331,13 +357,13 @@ def fit_scattered(
     probe misfires left out (a knot per grid line there, as on a complete grid).
 
     One BLAS thread: the dense work here is small (axis matrices of a few hundred), where threads
-    cost more than they give on a busy host (docs/benchmarks.md).
+    cost more than they give on a busy host; and numpy's arrays on small pages (docs/benchmarks.md).
     """
     import scipy.linalg  # noqa: F401 - its BLAS loaded before the limit, so that the limit covers it
     import scipy.sparse.linalg  # noqa: F401
     from threadpoolctl import threadpool_limits
 
-    with threadpool_limits(limits=1, user_api="blas"):
+    with threadpool_limits(limits=1, user_api="blas"), _small_pages():
         return _fit_scattered(pts, opts, grid, layout)
 
 
