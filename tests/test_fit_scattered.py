@@ -226,3 +226,25 @@ def test_the_adapted_candidates_share_the_gcv_scans_systems(monkeypatch):
     assert np.allclose(logs, np.round(logs), atol=1e-9)  # decades only
     assert len(built) == len(set(built))  # none factorised twice
     assert len(built) <= 4 + 2 + 2  # the scan's first four, its extensions, the two heaviest candidates
+
+
+def test_the_scattered_fit_asks_for_small_pages_and_restores_numpys_setting(monkeypatch):
+    import freeseg_cad.fit_scattered as fsc
+
+    multiarray = pytest.importorskip("numpy._core.multiarray")
+    seen = []
+    inner = fsc._fit_scattered
+
+    def spy(*args):
+        seen.append(multiarray._get_madvise_hugepage())
+        return inner(*args)
+
+    monkeypatch.setattr(fsc, "_fit_scattered", spy)
+    before = multiarray._set_madvise_hugepage(True)
+    try:
+        rng = np.random.default_rng(10)
+        x, y = rng.uniform(0, 30, 3000), rng.uniform(0, 30, 3000)
+        fsc.fit_scattered(np.column_stack([x, y, np.sin(x / 4)]), FitOptions())
+        assert seen == [False] and multiarray._get_madvise_hugepage() is True
+    finally:
+        multiarray._set_madvise_hugepage(before)
