@@ -211,13 +211,10 @@ class RestrictedPenalty:
         self.Px, self.Py = (self.Dx.T @ self.Dx).tocsr(), (self.Dy.T @ self.Dy).tocsr()
         self.Gx, self.Gy = sp.csr_matrix(gx), sp.csr_matrix(gy)
         self.active = active
-        self.full = bool(active.all())
-        if self.full:
-            self.mx = self.my = self.mxy = None
-        else:
-            self.mx = _runs(active, self.ox, 0)
-            self.my = _runs(active, self.oy, 1)
-            self.mxy = _runs(_runs(active, self.ox, 0) > 0, self.oy, 1)
+        self.full = bool(active.all())  # a box: apply() takes the Kronecker products' short way
+        self.mx = _runs(active, self.ox, 0)
+        self.my = _runs(active, self.oy, 1)
+        self.mxy = _runs(self.mx > 0, self.oy, 1)
 
     def apply(self, V: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The three terms' ``Q_k V`` for coefficient arrays ``V`` (k, m0, m1); ``Q V`` is
@@ -242,14 +239,11 @@ class RestrictedPenalty:
         act = self.active
         dx = np.diff(np.eye(self.ox + 1), n=self.ox, axis=0)[0]
         dy = np.diff(np.eye(self.oy + 1), n=self.oy, axis=0)[0]
-        mx = _runs(act, self.ox, 0) if self.mx is None else self.mx
-        my = _runs(act, self.oy, 1) if self.my is None else self.my
-        mxy = _runs(_runs(act, self.ox, 0) > 0, self.oy, 1) if self.mxy is None else self.mxy
         buf = np.empty((9, 9) + act.shape)
-        yield _difference_gram_term(mx, self.gy, dx, buf)
-        yield _difference_gram_term(my.T, self.gx, dy, buf.transpose(1, 0, 3, 2)).transpose(1, 0, 3, 2)
+        yield _difference_gram_term(self.mx, self.gy, dx, buf)
+        yield _difference_gram_term(self.my.T, self.gx, dy, buf.transpose(1, 0, 3, 2)).transpose(1, 0, 3, 2)
         for j in range(9):
-            Y = _spread(mxy.T, _tap_products(dy, j - 4), act.shape[1]).T  # along y first: (m0 - ox, m1)
+            Y = _spread(self.mxy.T, _tap_products(dy, j - 4), act.shape[1]).T  # along y first: (m0 - ox, m1)
             for i in range(9):
                 buf[i, j] = _spread(Y, _tap_products(dx, i - 4), act.shape[0])
         yield buf
@@ -540,8 +534,8 @@ class PenalisedSolver:
     ) -> np.ndarray:
         """Coefficients (k, m0, m1) solving the system at each ``mus[k]`` for right-hand sides ``R``
         (k, m0, m1) (relative residual under ``tol``, or ``max_iter`` iterations); zero on inactive
-        coefficients. Block conjugate gradients: the systems share the Gram products, and each
-        leaves the block once converged."""
+        coefficients. Block conjugate gradients: the systems share one loop, and each leaves the
+        block once converged."""
         self._make_room(mus)
         facs = [self._factors(mu) for mu in mus]
         B = R * self.mask
