@@ -434,10 +434,12 @@ def main(argv: list[str] | None = None) -> int:
             "check": _cmd_check,
             "verify": _cmd_verify,
         }[a.command]
-        from .executor import sigterm_as_interrupt
+        from .interrupts import raise_if_interrupted, sigterm_as_interrupt
 
         with sigterm_as_interrupt():  # for the whole command, like Ctrl-C: one line, exit 130
-            return fn(a)
+            code = fn(a)
+            raise_if_interrupted()  # one whose exception Python dropped (freeseg_cad.interrupts)
+            return code
     except FreesegError as exc:
         msg = str(exc).replace("\n", " ")
         sys.stderr.write(f"freeseg: error: {msg}\n")

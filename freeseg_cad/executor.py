@@ -45,8 +45,6 @@ __all__ = [
     "parse_workers",
     "gather",
     "submit_detached",
-    "sigterm_as_interrupt",
-    "signals_deferred",
 ]
 
 #: Modules the forkserver imports once, so that each worker it forks starts warm (not OCP: its 1.3 s
@@ -310,48 +308,3 @@ def gather(futures, what) -> list:
                 f"a worker process died while running {name} (killed by a signal or out of memory)"
             ) from exc
     return out
-
-
-@contextlib.contextmanager
-def _main_thread_handlers(handlers: dict):
-    """``handlers`` ({signal: handler}) in place for the block, the previous ones restored after it;
-    in the main thread (where Python runs signal handlers); elsewhere a no-op."""
-    try:
-        old = {s: signal.signal(s, h) for s, h in handlers.items()}
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-@contextlib.contextmanager
-def sigterm_as_interrupt():
-    """SIGTERM raises KeyboardInterrupt inside the block (in the main thread; elsewhere a no-op), so
-    the cleanup that kills workers and removes temporary output runs as on a Ctrl-C."""
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    with _main_thread_handlers({signal.SIGTERM: handler}):
-        yield
-
-
-@contextlib.contextmanager
-def signals_deferred():
-    """SIGINT and SIGTERM held for the block (a few system calls that must not be cut in two): one
-    that comes meanwhile is raised again at its end, to the handler in place before it. In the main
-    thread (Python runs signal handlers there, whichever thread the kernel chose); elsewhere a no-op.
-    """
-    held: list[int] = []
-
-    def hold(signum, frame):
-        held.append(signum)
-
-    with _main_thread_handlers({signal.SIGINT: hold, signal.SIGTERM: hold}):
-        yield
-    if held:
-        signal.raise_signal(held[0])

@@ -19,7 +19,7 @@ import numpy as np
 from .areas import surface_area
 from .constants import KINDS
 from .errors import ExportError
-from .executor import signals_deferred, sigterm_as_interrupt
+from .interrupts import raise_if_interrupted, signals_deferred, sigterm_as_interrupt
 from .manifest import Manifest, RegionRecord, jsonable
 from .points_csv import points_table, write_points_csv
 from .sheet import write_setup_sheet
@@ -68,7 +68,7 @@ def atomic_outdir(outdir: str | Path, *, force: bool = False):
     """Yield a temporary folder; on success move it to ``outdir``; on any failure remove it.
 
     The temporary folder's creation and the publication (the renames that put it in place of an
-    existing OUTDIR) hold SIGINT and SIGTERM (:func:`~freeseg_cad.executor.signals_deferred`): an
+    existing OUTDIR) hold SIGINT and SIGTERM (:func:`~freeseg_cad.interrupts.signals_deferred`): an
     interruption there takes effect once they are done, so it never leaves the folder behind, nor
     OUTDIR moved away and not replaced.
     """
@@ -85,6 +85,7 @@ def atomic_outdir(outdir: str | Path, *, force: bool = False):
             yield tmp
             check_outdir_target(out, force=force)
             with signals_deferred():
+                raise_if_interrupted()  # a Ctrl-C whose exception Python dropped: still not published
                 _publish(tmp, out, parent)
         except BaseException:
             if tmp is not None:

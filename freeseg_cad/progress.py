@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 import time
 
+from .interrupts import raise_if_interrupted
+
 __all__ = ["Progress", "null_progress"]
 
 
@@ -24,6 +26,7 @@ class Progress:
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
 
     def __call__(self, message: str) -> None:
+        raise_if_interrupted()  # a stage's end: the run stops here after a Ctrl-C Python dropped
         if not self.enabled:
             return
         self.done += 1

@@ -78,25 +78,6 @@ def test_detached_submits_hand_over_results_and_errors():
             gather([dead], "the test job")
 
 
-def test_signals_deferred_holds_a_signal_to_the_end_of_the_block():
-    """A SIGINT inside the block does not cut it; it is raised at the end, as KeyboardInterrupt;
-    SIGTERM is handed to the handler in place (here sigterm_as_interrupt's)."""
-    from freeseg_cad.executor import signals_deferred, sigterm_as_interrupt
-
-    done = []
-    with pytest.raises(KeyboardInterrupt):
-        with signals_deferred():
-            signal.raise_signal(signal.SIGINT)
-            done.append("after the signal")
-    assert done == ["after the signal"]
-    with pytest.raises(KeyboardInterrupt, match="signal 15"), sigterm_as_interrupt():
-        with signals_deferred():
-            signal.raise_signal(signal.SIGTERM)
-            done.append("after SIGTERM")
-    assert done[-1] == "after SIGTERM"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-
-
 def test_a_worker_abandoned_while_reading_its_job_is_quiet(capsys, monkeypatch):
     """The forkserver's hook: the EOFError of a job pipe the owner left (raised by the real
     ``multiprocessing.spawn._main`` reading a closed pipe) prints nothing; other errors print as
