@@ -64,7 +64,9 @@ def _resend(signum: int) -> None:
 def _interrupt(signum, frame) -> None:
     _taken.append(signum)
     if frame is not None and frame.f_code.co_filename.startswith(_IMPORT_SYSTEM):
-        threading.Timer(RESEND_S, _resend, (signum,)).start()
+        later = threading.Timer(RESEND_S, _resend, (signum,))
+        later.daemon = True
+        later.start()
         return
     raise KeyboardInterrupt(f"signal {signum}")
 
