@@ -29,6 +29,15 @@ ALLOWANCE_SHARE = 0.1  # the RMS deviation may take this share of the finishing 
 STEP_SHARE = 0.5  # quantisation noise (step / sqrt 12) over this share of the noise is a warning
 FLOOR_MM = 1e-3  # deviations under a micrometre are not worth a warning (noise-free synthetic clouds)
 
+#: The local cubic's monomials ``a^p c^q`` as (p, q), in the order of its coefficients.
+_CUBIC = np.array([(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2), (3, 0), (2, 1), (1, 2), (0, 3)])
+#: The monomials of degree <= 6: the products of two of the cubic's.
+_SEXTIC = np.array([(p, q) for p in range(7) for q in range(7 - p)])
+#: (10, 10): where in ``_SEXTIC`` the product of the cubic's i-th and j-th monomials is.
+_CUBIC_PRODUCTS = np.array(
+    [[[tuple(e) for e in _SEXTIC].index(tuple(a + b)) for b in _CUBIC] for a in _CUBIC], dtype=np.intp
+)
+
 
 def estimate_noise(xy: np.ndarray, z: np.ndarray, grid: KnotGrid, *, seed: int = 0) -> float:
     """Standard deviation (mm) of the measurement noise: the median over windows of the samples of
@@ -73,9 +82,12 @@ def estimate_noise(xy: np.ndarray, z: np.ndarray, grid: KnotGrid, *, seed: int =
     centre = np.add.reduceat(xy[idx], first) / lens[:, None]
     u = xy[idx] - centre[win]
     u /= np.maximum(np.maximum.reduceat(np.abs(u).max(axis=1), first), 1e-12)[win, None]
-    a, c = u[:, 0], u[:, 1]
-    A = np.stack([np.ones_like(a), a, c, a * a, a * c, c * c, a**3, a * a * c, a * c * c, c**3], axis=1)
-    AtA = np.add.reduceat(A[:, :, None] * A[:, None, :], first)
+    # the cubic's monomials a^p c^q; its normal equations hold the window sums of the products of two,
+    # the 28 monomials of degree <= 6 (summed once each, not the 100 entries of every window's matrix)
+    pa, pc = (np.cumprod(np.c_[np.ones(len(u)), np.repeat(u[:, [k]], 6, axis=1)], axis=1) for k in (0, 1))
+    A = pa[:, _CUBIC[:, 0]] * pc[:, _CUBIC[:, 1]]
+    sums = np.add.reduceat(pa[:, _SEXTIC[:, 0]] * pc[:, _SEXTIC[:, 1]], first)
+    AtA = sums[:, _CUBIC_PRODUCTS]
     Atz = np.add.reduceat(A * z[idx, None], first)
     coef = np.linalg.solve(AtA + 1e-12 * np.eye(10), Atz[..., None])[..., 0]
     r = z[idx] - np.einsum("nk,nk->n", A, coef[win])

@@ -27,6 +27,17 @@ def test_the_noise_estimate_finds_known_noise_on_a_curved_surface(sigma):
     assert est == pytest.approx(sigma, rel=0.06)
 
 
+def test_the_noise_estimate_of_a_cubic_is_zero():
+    """Every window's least-squares cubic reproduces a cubic surface (its normal equations, built
+    from the windows' sums of monomials, are right): no noise found."""
+    rng = np.random.default_rng(2)
+    xy = rng.uniform(0, 50, (20000, 2))
+    x, y = xy[:, 0] - 25, xy[:, 1] - 25
+    z = 1.0 + 0.01 * x - 0.02 * y + 3e-3 * x * y - 2e-3 * y * y + 4e-5 * x**3 - 3e-5 * x * x * y + 1e-5 * y**3
+    est = estimate_noise(xy, z, KnotGrid((0.0, 0.0), (50.0, 50.0), (60, 60)))
+    assert est < 1e-9
+
+
 @pytest.mark.parametrize("name", ["paper", "peaks", "bumps", "saddle"])
 @pytest.mark.parametrize("scattered", [False, True])
 def test_clean_samples_of_the_workpieces_give_no_warning(cloud_of, name, scattered):
