@@ -516,7 +516,9 @@ def _parse_table(
     return a, _LineMap(data, encoding, header_lines, offset), names
 
 
-_NOT_PLAIN = re.compile(rb"[^0-9eE+\-. \t\r\n,;]")  # a byte no plain table of numbers holds
+#: The bytes a plain table of numbers holds (any other, deleted by ``bytes.translate``, is left over:
+#: 8x faster than a regular expression's search for one).
+_PLAIN_BYTES = b"0123456789eE+-. \t\r\n,;"
 _COMMENT = re.compile(rb"#[^\r\n]*")
 #: Up to this size numpy reads a plain table faster than pandas' import and parse together (1e5 lines:
 #: 0.14 s against 0.4-0.6 s); beyond it pandas' faster parser wins (1e6 lines: 1.4-2.0 s against 0.9-1.2 s).
@@ -542,7 +544,7 @@ def _plain_table(body, encoding: str, sep: str | None) -> np.ndarray | None:
     raw = bytes(body)
     if b"#" in raw:  # comments go as in pandas (comment="#"; '-1.#IND' never reaches here)
         raw = _COMMENT.sub(b"", raw)
-    if _NOT_PLAIN.search(raw) is not None:
+    if raw.translate(None, _PLAIN_BYTES):  # a byte no plain table holds
         return None
     if b"\r" in raw:  # bare-CR or CR-LF line ends: numpy splits on \n only
         raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
