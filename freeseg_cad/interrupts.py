@@ -31,7 +31,7 @@ import threading
 __all__ = ["raise_if_interrupted", "sigterm_as_interrupt", "signals_deferred"]
 
 #: The signals the handlers of :func:`sigterm_as_interrupt` took in the outermost block open now
-#: (emptied when it opens and when it closes).
+#: (emptied when it closes; outside the blocks no handler of this module adds to it).
 _taken: list[int] = []
 _depth = 0
 #: Code of the import system, where the handler does not raise.
@@ -84,8 +84,6 @@ def sigterm_as_interrupt():
     import system and for exceptions Python drops) and are remembered until the outermost block ends,
     so the cleanup that kills workers and removes temporary output runs as on a Ctrl-C."""
     global _depth
-    if _depth == 0:
-        _taken.clear()
     previous = sys.unraisablehook
     _depth += 1
     try:

@@ -31,24 +31,30 @@ def test_signals_deferred_holds_a_signal_to_the_end_of_the_block():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def _drop_a_signal_in_a_weakref_callback(sig) -> list:
-    """Raise ``sig`` inside a weak reference's callback, where Python prints the handler's exception
-    and drops it (as it did in a CI run: SIGTERM during an import, in a module lock's callback);
-    return the type of the exception dropped."""
+def _in_a_weakref_callback(fn) -> None:
+    """Run ``fn`` as a weak reference's callback, where Python prints an exception it raises (through
+    ``sys.unraisablehook``) and drops it."""
     import weakref
 
     class Thing:
         pass
 
     thing = Thing()
-    ref = weakref.ref(thing, lambda _: signal.raise_signal(sig))
+    ref = weakref.ref(thing, lambda _: fn())
+    del thing
+    assert ref() is None
+
+
+def _drop_a_signal_in_a_weakref_callback(sig) -> list:
+    """Raise ``sig`` inside a weak reference's callback, where Python drops the handler's exception
+    (as it did in a CI run: SIGTERM during an import, in a module lock's callback); return the types
+    of the exceptions dropped."""
     dropped = []
     hook, sys.unraisablehook = sys.unraisablehook, lambda u: dropped.append(u.exc_type)
     try:
-        del thing
+        _in_a_weakref_callback(lambda: signal.raise_signal(sig))
     finally:
         sys.unraisablehook = hook
-    assert ref() is None
     return dropped
 
 
@@ -86,16 +92,6 @@ def test_outdir_not_published_after_a_dropped_interrupt(tmp_path):
 def test_a_dropped_interrupt_prints_nothing_other_unraisables_do():
     """Inside the block the handler's dropped KeyboardInterrupt is not printed (no traceback for a
     Ctrl-C); any other exception Python drops still reaches the hook in place before the block."""
-    import weakref
-
-    class Thing:
-        pass
-
-    def drop(fn):
-        thing = Thing()
-        ref = weakref.ref(thing, lambda _: fn())
-        del thing
-        assert ref() is None
 
     def fail():
         raise ValueError("a real fault")
@@ -108,8 +104,8 @@ def test_a_dropped_interrupt_prints_nothing_other_unraisables_do():
     hook, sys.unraisablehook = sys.unraisablehook, record
     try:
         with sigterm_as_interrupt():
-            drop(lambda: signal.raise_signal(signal.SIGTERM))
-            drop(fail)
+            _in_a_weakref_callback(lambda: signal.raise_signal(signal.SIGTERM))
+            _in_a_weakref_callback(fail)
             assert seen == [ValueError]
             with pytest.raises(KeyboardInterrupt):
                 raise_if_interrupted()
